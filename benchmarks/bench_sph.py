@@ -162,6 +162,7 @@ def phase_timers():
     wrap(State, "update", "update")
     wrap(StateBase, "copy_state", "snapshots")
     wrap(StateBase, "copy_state_from", "snapshots")   # the reused snapshots of the integrators
+    wrap(StateBase, "copy_changes_from", "snapshots")  # stage snapshots of declared hook writes
     wrap(StateBase, "assign", "snapshots")
     wrap(Integrator, "step", "step")
     try:

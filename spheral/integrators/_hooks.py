@@ -138,14 +138,26 @@ class PackageHooks:
 
         The beginning-of-step snapshot is reused when no package overrides a hook that may
         change the state before this point (``pre_step_initialize``, ``initialize``,
-        ``finalize_derivatives``); otherwise the integrator's stage snapshot is refilled
-        with the current values. Either way the snapshot belongs to the integrator and is
-        valid until the next step begins.
+        ``finalize_derivatives``). Where every package that does declares the fields its
+        hooks write (:attr:`Physics.hook_writes`), only those fields are copied and the
+        others are shared with the beginning snapshot; otherwise the integrator's stage
+        snapshot is refilled with every current value. Either way the snapshot belongs to
+        the integrator, is read-only, and is valid until the next step begins.
         """
-        if not self._hooks_change_state and self._state0 is not None:
-            return self._state0
+        state0 = self._state0
+        if not self._hooks_change_state and state0 is not None:
+            return state0
         t0 = _perf()
-        snap = self._reused_snapshot("stage", state)
+        written = self._stage_writes() if state0 is not None else None
+        if written is None:
+            snap = self._reused_snapshot("stage", state)
+        else:
+            # the packages declared what their hooks write: only those fields are copied,
+            # the others are the beginning snapshot's (they still hold the same values)
+            snap = self._snapshots.get("stage changes")
+            if snap is None or type(snap) is not type(state):
+                snap = self._snapshots["stage changes"] = state.copy()
+            snap.copy_changes_from(state, state0, written)
         self.stats["snapshots"] += 1
         self.stats["phase_seconds"]["snapshot"] += _perf() - t0
         return snap

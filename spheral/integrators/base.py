@@ -54,6 +54,28 @@ def _overrides(package, hook):
     return getattr(type(package), hook, None) is not getattr(Physics, hook)
 
 
+def _hook_writes(packages):
+    """Union of the ``hook_writes`` of the packages overriding a state-changing hook, or
+    None if one of them does not declare it (it may write any field)."""
+    names = set()
+    for p in packages:
+        if not any(_overrides(p, h) for h in _STATE_CHANGING_HOOKS):
+            continue
+        declared = getattr(p, "hook_writes", None)
+        if declared is None:
+            return None
+        if isinstance(declared, str) or not all(isinstance(n, str) for n in declared):
+            try:
+                label = p.label()
+            except Exception:
+                label = type(p).__name__
+            raise ValidationError(
+                f"package {label!r}: hook_writes must be None or a collection of field names "
+                f"(str), got {declared!r}")
+        names.update(declared)
+    return names
+
+
 class Integrator(PackageHooks, GhostsAndConnectivity):
     """Base class of the time integrators: package list, clock, dt selection, retries, hooks.
 
@@ -302,6 +324,12 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._snapshots = {}
         self._hooks_change_state = any(
             _overrides(p, h) for p in self._packages for h in _STATE_CHANGING_HOOKS)
+
+    def _stage_writes(self):
+        """Field names the packages' state-changing hooks may have written since the
+        beginning of the step, or None if some package does not say (see
+        :attr:`Physics.hook_writes`)."""
+        return _hook_writes(self._packages)
 
     def _run_contract_check(self, package):
         if self.check_contracts:

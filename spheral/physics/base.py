@@ -27,6 +27,15 @@ class Physics:
         :meth:`initialize` changes fields whose ghosts must be refreshed afterwards.
     requires_post_update_ghosts : bool
         :meth:`post_state_update` changes fields whose ghosts must be refreshed afterwards.
+    hook_writes : tuple of str or None
+        Names of the state fields that :meth:`pre_step_initialize`, :meth:`initialize` and
+        :meth:`finalize_derivatives` may change (e.g. a density recomputed by summation),
+        or None (the default): any field. Integrators snapshot the state at the beginning
+        of a step and again at a method's restore point after the first derivative
+        evaluation; when every package that overrides one of these hooks declares its
+        fields, the second snapshot copies only the declared fields. A package that
+        declares too little makes that restore point wrong, so declare every field the
+        hooks write, ghost rows included.
 
     Notes
     -----
@@ -43,6 +52,7 @@ class Physics:
     requires_intersection_connectivity = False
     requires_reinitialize_ghosts = False
     requires_post_update_ghosts = False
+    hook_writes = None
 
     def __init__(self):
         self._boundaries = []

@@ -282,6 +282,70 @@ class StateBase(Registry):
             self.mesh = _clone_entry(self.mesh)
         return self
 
+    def copy_changes_from(self, source, base, names):
+        """Become a snapshot of ``source`` that shares ``base``'s copies of unchanged fields.
+
+        Like :meth:`copy_state_from`, except that a Field entry whose field name is not in
+        ``names`` refers to ``base``'s entry under the same key instead of being copied: the
+        caller guarantees that such fields hold the same values in ``source`` and ``base``
+        (an integrator's beginning-of-step snapshot, when the packages have declared every
+        field their hooks write since). Fields named in ``names``, fields ``base`` lacks or
+        holds with another shape, and every entry that is not a Field are owned copies of
+        ``source``'s, refilled in place where this registry owns a fitting one.
+
+        The result is meant to be read (``state.assign(snapshot)``): writing a shared entry
+        writes ``base``.
+
+        Parameters
+        ----------
+        source : StateBase
+            The registry to snapshot.
+        base : StateBase
+            An owned snapshot of the same class with the values of the unnamed fields.
+        names : collection of str
+            Field names whose values may differ between ``source`` and ``base``.
+
+        Returns
+        -------
+        StateBase
+            ``self``.
+
+        Raises
+        ------
+        ValidationError
+            If ``source`` or ``base`` is not a registry of this class.
+        """
+        for other, what in ((source, "source"), (base, "base")):
+            if type(other) is not type(self):
+                raise ValidationError(
+                    f"{type(self).__name__}.copy_changes_from takes a {type(self).__name__} "
+                    f"{what}, got {type(other).__name__}")
+        names = frozenset(names)
+        previous = self._owned
+        self._copy_storage_from(source)
+        self.__dict__.update(source.__dict__)
+        self._node_lists = dict(source._node_lists)
+        source._copy_extra_into(self)
+        theirs = base._storage
+        owned = {}
+        for key, v in list(self._storage.items()):
+            if isinstance(v, Field) and v.name not in names:
+                b = theirs.get(key)
+                if (isinstance(b, Field) and b is not v and b.node_list is v.node_list
+                        and b.all_values.shape == v.all_values.shape):
+                    self._replace(key, b)
+                    continue
+            mine = previous.get(key)
+            if mine is None or mine is v or not _refill(mine, v):
+                mine = _clone_entry(v)
+            self._replace(key, mine)
+            if mine is not v:
+                owned[key] = mine
+        self._owned = owned
+        if self.mesh is not None:
+            self.mesh = _clone_entry(self.mesh)
+        return self
+
     def assign(self, other):
         """Copy the values of ``other``'s entries into this registry's entries, in place.
 

@@ -49,6 +49,8 @@ class VelocityDamping(Physics):
     >>> settle = VelocityDamping(tau=0.05)
     """
 
+    hook_writes = ()   # pre_step_initialize only checks the policy; it writes no field
+
     def __init__(self, tau, node_lists=None):
         super().__init__()
         self._names = None if node_lists is None else tuple(

@@ -1,0 +1,128 @@
+"""Stage snapshots that copy only the fields the packages' hooks declare they write
+(``Physics.hook_writes``): the same steps bit for bit as full copies, for every explicit
+method on an SPH problem with ghosts, and shared storage for the undeclared fields."""
+
+import numpy as np
+import pytest
+
+import spheral as sph
+from spheral.field_names import HydroFieldNames as HFN
+
+
+def _problem():
+    from spheral.boundaries import ReflectingBoundary
+    from spheral.physics.hydro import SPH
+
+    W = sph.kernels.CubicSpline(1)
+    n = 40
+    dx = 1.0 / n
+    rng = np.random.default_rng(5)
+    nl = sph.FluidNodeList("gas", n=n, dim=1, eos=sph.GammaLawGas(1.4), n_per_h=1.5,
+                           kernel_extent=W.kernel_extent)
+    nl.position.values[:, 0] = (np.arange(n) + 0.5 + rng.uniform(-0.1, 0.1, n)) * dx
+    nl.velocity.values[:, 0] = rng.normal(scale=0.2, size=n)
+    nl.mass[:] = dx
+    nl.mass_density[:] = 1.0
+    nl.specific_thermal_energy[:] = rng.uniform(1.0, 2.0, n)
+    nl.H.values[...] = 1.0 / (1.5 * dx)
+    db = sph.DataBase([nl])
+    hydro = SPH(db, W)
+    hydro.append_boundary(ReflectingBoundary(point=(0.0,), normal=(1.0,)))
+    hydro.append_boundary(ReflectingBoundary(point=(1.0,), normal=(-1.0,)))
+    for p in hydro.pre_subpackages() + [hydro] + hydro.post_subpackages():
+        p.initialize_problem_startup(db)
+    return db, hydro
+
+
+_SPH_WRITES = (HFN.mass_density, HFN.pressure, HFN.sound_speed, HFN.omega_gradh)
+
+
+def _run(cls, steps, declared):
+    db, hydro = _problem()
+    hydro.hook_writes = _SPH_WRITES if declared else None
+    integ = cls(db, [hydro], dt_max=2e-3)
+    stages = []
+    restore = integ.restore_state
+
+    def keep(state, snapshot):
+        stages.append((snapshot, integ._state0))
+        return restore(state, snapshot)
+
+    integ.restore_state = keep
+    for _ in range(steps):
+        integ.step(1.0)
+    nl = db.node_lists[0]
+    return integ, stages, {name: f.all_values.copy() for name, f in nl.fields.items()}
+
+
+@pytest.mark.integrators(where=lambda cls: "implicit" not in cls.__module__)
+def test_declared_hook_writes_give_the_same_steps(integrator_cls):
+    integ, stages, got = _run(integrator_cls, 4, declared=True)
+    _, _, ref = _run(integrator_cls, 4, declared=False)
+    assert got.keys() == ref.keys()
+    for name in ref:
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+    assert any(nl.n_ghost for nl in integ.db.node_lists)
+
+
+def test_the_stage_snapshot_shares_only_undeclared_fields():
+    from spheral.integrators import SynchronousRK2
+
+    integ, stages, _ = _run(SynchronousRK2, 3, declared=True)
+    assert len(stages) == 3
+    snap, state0 = stages[-1]
+    assert snap is not state0
+    shared = {k for k, v in snap._storage.items()
+              if isinstance(v, sph.Field) and state0._storage.get(k) is v}
+    copied = {k for k, v in snap._storage.items()
+              if isinstance(v, sph.Field) and state0._storage.get(k) is not v}
+    names = lambda keys: {snap.split_key(k)[0] for k in keys}
+    assert names(copied) == set(_SPH_WRITES) & names(snap._storage)
+    assert {HFN.position, HFN.velocity, HFN.H, HFN.specific_thermal_energy} <= names(shared)
+
+
+def test_an_undeclared_package_keeps_the_full_copy():
+    from spheral.integrators import SynchronousRK2
+
+    integ, stages, _ = _run(SynchronousRK2, 2, declared=False)
+    snap, state0 = stages[-1]
+    assert not any(isinstance(v, sph.Field) and state0._storage.get(k) is v
+                   for k, v in snap._storage.items())
+
+
+def test_a_failed_step_restores_with_declared_writes():
+    from spheral.integrators import SynchronousRK2
+
+    db, hydro = _problem()
+    hydro.hook_writes = _SPH_WRITES
+    integ = SynchronousRK2(db, [hydro], dt_max=2e-3)
+    integ.step(1.0)
+    nl = db.node_lists[0]
+    before = {name: f.all_values.copy() for name, f in nl.fields.items()}
+    original = type(hydro).evaluate_derivatives
+    calls = []
+
+    def poisoned(self, t, dt, db_, state, derivs):
+        original(self, t, dt, db_, state, derivs)
+        calls.append(1)
+        if len(calls) == 2:
+            derivs[f"delta velocity hydro|{nl.name}"].values[3] = np.nan
+
+    hydro.evaluate_derivatives = poisoned.__get__(hydro)
+    with pytest.raises(sph.StepFailedError, match="NaN"):
+        integ.step(1.0)
+    for name, v in before.items():
+        np.testing.assert_array_equal(nl.fields[name].all_values, v, err_msg=name)
+
+
+@pytest.mark.parametrize("bad", ["mass density", (1, 2)])
+def test_hook_writes_must_be_field_names(bad):
+    from spheral.integrators import SynchronousRK2
+
+    db, hydro = _problem()
+    hydro.hook_writes = bad
+    integ = SynchronousRK2(db, [hydro], dt_max=2e-3)
+    with pytest.raises(sph.StepFailedError, match="hook_writes") as info:
+        integ.step(1.0)
+    assert isinstance(info.value.__cause__, sph.ValidationError)
+    assert "SPH" in str(info.value.__cause__)
