@@ -74,6 +74,9 @@ class NodeList:
         self.H = self._own(Field(HFN.H, self, (d, d)))
         self.H.all_values[...] = np.eye(d)
         self.work = self._own(Field(HFN.work, self))
+        # integrators zero the work estimate before every derivative evaluation; most
+        # evaluations never touch it, so the fill waits for the first access
+        self.work.zero_on_demand = True
 
     def _own(self, field):
         self._fields[field.name] = field

@@ -235,3 +235,30 @@ def test_reflecting_boundary_if_available():
     ghosts = np.sort(-nl.position.ghost_values[:, 0])
     internal = np.sort(nl.position.values[:, 0])
     assert np.all(np.isin(np.round(ghosts, 12), np.round(internal, 12)))
+
+
+def test_the_work_field_reads_zero_in_every_evaluation_without_a_fill_per_evaluation():
+    # the integrators zero every node list's work estimate before each evaluation; the
+    # fill is deferred to the first access, so a package that reads it sees zeros and one
+    # that never does costs nothing
+    nl = sph.NodeList("line", n=5, dim=1)
+    db = sph.DataBase([nl])
+    pkg = Decay(nl, vote=0.01)
+    seen = []
+    evaluate = pkg.evaluate_derivatives
+
+    def reading(t, dt, db_, state, derivs):
+        seen.append(nl.work.values.copy())
+        nl.work.values[:] = 7.0   # a package's cost estimate
+        return evaluate(t, dt, db_, state, derivs)
+
+    pkg.evaluate_derivatives = reading
+    integ = SynchronousRK2(db, [pkg])
+    integ.step(10.0)
+    assert len(seen) == 2
+    for w in seen:
+        np.testing.assert_array_equal(w, 0.0)
+    assert nl.work.zero_on_demand
+    nl.work.zero()
+    assert nl.work.zero_pending and nl.work.all_values.shape == (5,)
+    np.testing.assert_array_equal(nl.work.values, 0.0)
