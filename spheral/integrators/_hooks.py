@@ -185,8 +185,17 @@ class PackageHooks:
         self.stats["phase_seconds"]["snapshot"] += _perf() - t0
         return snap
 
-    def restore_state(self, state, snapshot):
-        """``state.assign(snapshot)``, timed as part of the snapshot phase."""
+    def restore_state(self, state, snapshot, before_update=False):
+        """``state.assign(snapshot)``, timed as part of the snapshot phase.
+
+        ``before_update=True`` says that the next thing to touch the state is
+        :meth:`update_state` (not as increment): the internal values of fields whose
+        policy overwrites them (``state.overwritten_keys()``) are then not copied, only
+        their ghost rows.
+        """
         t0 = _perf()
-        state.assign(snapshot)
+        if before_update and not state.time_advance_only:
+            state.assign(snapshot, ghosts_only=state.overwritten_keys())
+        else:
+            state.assign(snapshot)
         self.stats["phase_seconds"]["snapshot"] += _perf() - t0

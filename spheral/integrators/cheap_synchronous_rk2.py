@@ -132,7 +132,7 @@ class CheapSynchronousRK2(Integrator):
             return False
 
         state.time_advance_only = False
-        self.restore_state(state, state0)
+        self.restore_state(state, state0, before_update=True)
         self.complete_full_update(state, derivs, t, dt)
         self._remember(derivs)
         return True

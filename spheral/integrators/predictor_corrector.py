@@ -63,7 +63,7 @@ class PredictorCorrector(Integrator):
 
         # corrector from the beginning state, keeping the predicted ghost positions and H
         ghosts = _ghost_position_and_h(state)
-        self.restore_state(state, state0)
+        self.restore_state(state, state0, before_update=True)
         for f, values in ghosts:
             f.ghost_values[...] = values
         self.update_state(state, derivs0, hdt, t, hdt)

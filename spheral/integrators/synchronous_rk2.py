@@ -59,5 +59,5 @@ class SynchronousRK2(Integrator):
         if self.dt_check_rejects(max_time, state, derivs, dt):
             return False
 
-        self.restore_state(state, state0)
+        self.restore_state(state, state0, before_update=True)
         return self.complete_full_update(state, derivs, t, dt)

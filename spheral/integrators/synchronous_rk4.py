@@ -62,7 +62,7 @@ class SynchronousRK4(Integrator):
             return False
         k2 = self.owned_copy(derivs, slot="k2")
 
-        self.restore_state(state, state0)
+        self.restore_state(state, state0, before_update=True)
         self.update_state(state, k2, hdt, t, hdt)
         self.after_state_update(t + hdt, hdt, state, derivs)
         self.compute_derivatives(t + hdt, hdt, state, derivs)
@@ -70,7 +70,7 @@ class SynchronousRK4(Integrator):
             return False
         k3 = self.owned_copy(derivs, slot="k3")
 
-        self.restore_state(state, state0)
+        self.restore_state(state, state0, before_update=True)
         self.update_state(state, k3, dt, t, dt)
         self.current_time = t1
         self.after_state_update(t1, dt, state, derivs)
@@ -78,7 +78,7 @@ class SynchronousRK4(Integrator):
         if self.dt_check_rejects(max_time, state, derivs, dt):
             return False
 
-        self.restore_state(state, state0)
+        self.restore_state(state, state0, before_update=True)
         self.update_state(state, k1, dt / 6.0, t, dt)
         self.update_state(state, k2, dt / 3.0, t, dt)
         self.update_state(state, k3, dt / 3.0, t, dt)

@@ -346,8 +346,17 @@ class StateBase(Registry):
             self.mesh = _clone_entry(self.mesh)
         return self
 
-    def assign(self, other):
+    def assign(self, other, ghosts_only=()):
         """Copy the values of ``other``'s entries into this registry's entries, in place.
+
+        Parameters
+        ----------
+        other : StateBase
+            The source (a snapshot of this registry, normally).
+        ghosts_only : collection of str, optional
+            Keys of Field entries of which only the ghost rows are copied; their internal
+            values are left as they are (an integrator's restore before an update that
+            overwrites them).
 
         Raises
         ------
@@ -369,7 +378,11 @@ class StateBase(Registry):
             if mine is src:
                 continue
             if isinstance(mine, Field):
-                mine.assign(src)
+                if (key in ghosts_only and isinstance(src, Field) and not mine.zero_pending
+                        and src.all_values.shape == mine.all_values.shape):
+                    mine.ghost_values[...] = src.ghost_values
+                else:
+                    mine.assign(src)
             elif isinstance(mine, np.ndarray):
                 if mine.shape != np.shape(src):
                     raise FieldError(

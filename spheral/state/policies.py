@@ -114,6 +114,12 @@ class UpdatePolicyBase:
         """Field names this policy must be updated after."""
         return self._dependencies
 
+    #: True if :meth:`update` writes every internal value of the fields it controls from
+    #: other inputs alone, never reading their old values (a replacement, an equation of
+    #: state). Integrators then skip restoring those internal values before a full update
+    #: (ghost rows are still restored). Leave False if in doubt.
+    overwrites = False
+
     def clone_per_field(self):
         """True: attach to each field of an enrolled FieldList; False: one ``name|*`` policy."""
         return False
@@ -305,6 +311,7 @@ class PureReplaceState(FieldUpdatePolicy):
     """``f = derivs["new " + key]``; no increment fallback."""
 
     _checks_finite = True
+    overwrites = True
 
     def replacement_key(self, key):
         return REPLACE_PREFIX + key
@@ -369,6 +376,8 @@ class ReplaceBoundedState(PureReplaceBoundedState):
 
 class MaxReplaceState(PureReplaceState):
     """``f = max(f, derivs["new " + key])`` elementwise."""
+
+    overwrites = False   # reads the old value
 
     def _replace(self, key, state, derivs):
         f = state[key]

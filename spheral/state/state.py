@@ -181,6 +181,16 @@ class State(StateBase):
             self._snapshot, self._restore, self._check_finite,
         )
 
+    def overwritten_keys(self):
+        """Keys of the Fields whose policy :meth:`update` overwrites every internal value
+        without reading it (``policy.overwrites``); the next :meth:`update` (not as
+        increment) sets them whatever they hold before."""
+        keys = set()
+        for key, policy in self.update_order():
+            if getattr(policy, "overwrites", False) is True:
+                keys.update(self.key(f) for f in self._targets(key))
+        return keys
+
     # helpers used around policies that do not check their own output
     def _targets(self, key):
         name, nl = self.split_key(key)

@@ -44,9 +44,9 @@ def _run(cls, steps, declared):
     stages = []
     restore = integ.restore_state
 
-    def keep(state, snapshot):
+    def keep(state, snapshot, **kw):
         stages.append((snapshot, integ._state0))
-        return restore(state, snapshot)
+        return restore(state, snapshot, **kw)
 
     integ.restore_state = keep
     for _ in range(steps):
@@ -126,3 +126,91 @@ def test_hook_writes_must_be_field_names(bad):
         integ.step(1.0)
     assert isinstance(info.value.__cause__, sph.ValidationError)
     assert "SPH" in str(info.value.__cause__)
+
+
+# -- restores before a full update skip what the update overwrites -----------------------------
+
+def _run_restores(cls, steps, skip):
+    db, hydro = _problem()
+    integ = cls(db, [hydro], dt_max=2e-3)
+    skipped = []
+    restore = integ.restore_state
+
+    def spy(state, snapshot, before_update=False):
+        if before_update and skip:
+            skipped.append(state.overwritten_keys())
+        return restore(state, snapshot, before_update=before_update and skip)
+
+    integ.restore_state = spy
+    for _ in range(steps):
+        integ.step(1.0)
+    nl = db.node_lists[0]
+    return skipped, {name: f.all_values.copy() for name, f in nl.fields.items()}
+
+
+@pytest.mark.integrators(where=lambda cls: "implicit" not in cls.__module__)
+def test_restores_that_skip_overwritten_fields_give_the_same_steps(integrator_cls):
+    skipped, got = _run_restores(integrator_cls, 4, skip=True)
+    _, ref = _run_restores(integrator_cls, 4, skip=False)
+    for name in ref:
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+    if skipped:
+        # the ideal-H replacement of the smoothing scale overwrites H
+        assert all(f"{HFN.H}|gas" in keys for keys in skipped)
+
+
+def test_overwritten_keys_follow_the_policies():
+    from spheral.state.policies import (IncrementState, MaxReplaceState, PureReplaceState,
+                                        ReplaceBoundedState, ReplaceState)
+
+    assert PureReplaceState.overwrites and ReplaceState.overwrites
+    assert ReplaceBoundedState.overwrites
+    assert not MaxReplaceState.overwrites and not IncrementState.overwrites
+    db, hydro = _problem()
+    state = sph.State(db, [hydro] + hydro.post_subpackages())
+    keys = state.overwritten_keys()
+    assert f"{HFN.H}|gas" in keys
+    assert f"{HFN.position}|gas" not in keys and f"{HFN.velocity}|gas" not in keys
+
+
+def test_a_policy_that_claims_to_overwrite_but_reads_changes_the_result():
+    # the flag is a promise: a policy that reads its old value must leave it False (this
+    # is what makes the default False)
+    from spheral.integrators import SynchronousRK2
+    from spheral.state.policies import UpdatePolicyBase
+
+    class Accumulate(UpdatePolicyBase):
+        def update(self, key, state, derivs, multiplier, t, dt):
+            state[key].values[:] += 1.0
+
+    class Counter(sph.Physics):
+        def __init__(self, nl, overwrites):
+            super().__init__()
+            self.nl, self.flag = nl, overwrites
+
+        def register_state(self, db, state):
+            p = Accumulate()
+            p.overwrites = self.flag
+            state.enroll(self.nl.mass, p)
+
+        def register_derivatives(self, db, derivs):
+            pass
+
+        def evaluate_derivatives(self, t, dt, db, state, derivs):
+            pass
+
+        def dt(self, db, state, derivs, t):
+            return 0.1, "fixed"
+
+        def label(self):
+            return "Counter"
+
+    out = []
+    for flag in (False, True):
+        nl = sph.NodeList("line", n=3, dim=1)
+        db = sph.DataBase([nl])
+        integ = SynchronousRK2(db, [Counter(nl, flag)])
+        integ.step(10.0)
+        out.append(nl.mass.values.copy())
+    np.testing.assert_array_equal(out[0], 1.0)   # restored, then one full update
+    np.testing.assert_array_equal(out[1], 2.0)   # the half update's +1 was kept
