@@ -148,7 +148,7 @@ class PackageHooks:
         if not self._hooks_change_state and state0 is not None:
             return state0
         t0 = _perf()
-        written = self._stage_writes() if state0 is not None else None
+        written = self._stage_writes(state) if state0 is not None else None
         if written is None:
             snap = self._reused_snapshot("stage", state)
         else:

@@ -54,9 +54,11 @@ def _overrides(package, hook):
     return getattr(type(package), hook, None) is not getattr(Physics, hook)
 
 
-def _hook_writes(packages):
+def _hook_writes(packages, known):
     """Union of the ``hook_writes`` of the packages overriding a state-changing hook, or
-    None if one of them does not declare it (it may write any field)."""
+    None if one of them does not declare it (it may write any field). ``known``: the
+    State's field names; a declared name outside them is an error (a misspelt name would
+    leave the real field out of the restore point)."""
     names = set()
     for p in packages:
         if not any(_overrides(p, h) for h in _STATE_CHANGING_HOOKS):
@@ -64,14 +66,20 @@ def _hook_writes(packages):
         declared = getattr(p, "hook_writes", None)
         if declared is None:
             return None
+        problem = None
         if isinstance(declared, str) or not all(isinstance(n, str) for n in declared):
+            problem = f"must be None or a collection of field names (str), got {declared!r}"
+        else:
+            unknown = sorted(set(declared) - known)
+            if unknown:
+                problem = (f"names fields the State does not hold: {unknown} (registered "
+                           f"field names: {sorted(known)})")
+        if problem:
             try:
                 label = p.label()
             except Exception:
                 label = type(p).__name__
-            raise ValidationError(
-                f"package {label!r}: hook_writes must be None or a collection of field names "
-                f"(str), got {declared!r}")
+            raise ValidationError(f"package {label!r}: hook_writes {problem}")
         names.update(declared)
     return names
 
@@ -325,11 +333,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._hooks_change_state = any(
             _overrides(p, h) for p in self._packages for h in _STATE_CHANGING_HOOKS)
 
-    def _stage_writes(self):
+    def _stage_writes(self, state):
         """Field names the packages' state-changing hooks may have written since the
         beginning of the step, or None if some package does not say (see
         :attr:`Physics.hook_writes`)."""
-        return _hook_writes(self._packages)
+        return _hook_writes(self._packages, state.field_names())
 
     def _run_contract_check(self, package):
         if self.check_contracts:

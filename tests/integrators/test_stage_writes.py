@@ -115,7 +115,7 @@ def test_a_failed_step_restores_with_declared_writes():
         np.testing.assert_array_equal(nl.fields[name].all_values, v, err_msg=name)
 
 
-@pytest.mark.parametrize("bad", ["mass density", (1, 2)])
+@pytest.mark.parametrize("bad", ["mass density", (1, 2), ("mass_density",)])
 def test_hook_writes_must_be_field_names(bad):
     from spheral.integrators import SynchronousRK2
 
