@@ -18,7 +18,10 @@ Rules checked (the spec's checklist):
 4. every dependency names a policy-controlled field;
 5. the dependency graph between field names has no cycle;
 6. every ``"delta ..."`` derivative is read by some policy on its node list (otherwise the
-   contribution would be silently dropped).
+   contribution would be silently dropped);
+7. a declared ``hook_writes`` (the fields a package's ``pre_step_initialize``,
+   ``initialize`` and ``finalize_derivatives`` may change) names fields the State holds (a
+   misspelt name would leave the real field out of the integrators' restore points).
 
 Attribution: packages are registered one at a time into the same registries; a policy or
 derivative entry belongs to the last package that enrolled it.
@@ -256,6 +259,27 @@ def _dangling_derivative_problems(policies, state, derivs, deriv_owner):
     return out
 
 
+def _hook_writes_problems(packages, state):
+    out = []
+    known = state.field_names()
+    for p in packages:
+        declared = getattr(p, "hook_writes", None)
+        if declared is None:
+            continue
+        if isinstance(declared, str) or not all(isinstance(n, str) for n in declared):
+            out.append(ContractProblem(
+                _label(p), "hook_writes", "*",
+                f"must be None or a collection of field names (str), got {declared!r}"))
+            continue
+        for name in sorted(set(declared) - known):
+            close = difflib.get_close_matches(name, sorted(known), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            out.append(ContractProblem(
+                _label(p), "hook_writes", "*",
+                f"names {name!r}, which no package registered in the State{hint}"))
+    return out
+
+
 def find_problems(package, db):
     """Every contract problem of ``package`` (one package or a sequence) on ``db``.
 
@@ -273,6 +297,7 @@ def find_problems(package, db):
     problems += _dependency_problems(policies, state, policy_owner)
     problems += _cycle_problems(policies, policy_owner)
     problems += _dangling_derivative_problems(policies, state, derivs, deriv_owner)
+    problems += _hook_writes_problems(packages, state)
     return problems
 
 

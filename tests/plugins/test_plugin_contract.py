@@ -239,3 +239,18 @@ def test_check_rejects_non_packages(db):
         check([kinematics("hydro"), object()], db)
     with pytest.raises(ContractError, match="got int"):
         check(3, db)
+
+
+def test_hook_writes_must_name_state_fields(db):
+    pkg = kinematics("hydro")
+    pkg.hook_writes = ("position",)
+    assert find_problems(pkg, db) == []
+    pkg.hook_writes = ("positon", "velocity")
+    (p,) = find_problems(pkg, db)
+    assert (p.package, p.key) == ("hydro", "hook_writes")
+    assert "'positon'" in p.message and "did you mean 'position'" in p.message
+    pkg.hook_writes = "position"
+    (p,) = find_problems(pkg, db)
+    assert "collection of field names" in p.message
+    pkg.hook_writes = None
+    assert find_problems(pkg, db) == []
