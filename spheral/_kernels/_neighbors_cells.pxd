@@ -246,6 +246,7 @@ cdef struct Grid:
     double lo[3]
     double hi[3]
     double sz[MAX_LEVELS]
+    double sz2[MAX_LEVELS]     # sz squared: levels of squared supports without a root
     double inv_s[MAX_LEVELS]
     int64_t lev_count[MAX_LEVELS]
     double s_top
@@ -272,6 +273,7 @@ cdef inline void make_grid(Grid* G, double r2min, double r2max) noexcept nogil:
         G.nlev += 1
     for L in range(G.nlev):
         G.sz[L] = ldexp(G.s_top, L - (G.nlev - 1))
+        G.sz2[L] = G.sz[L] * G.sz[L]
         G.inv_s[L] = 1.0 / G.sz[L]
         G.lev_count[L] = 0
     # Morton codes of one level grow with every coordinate: the far corner bounds them
@@ -291,11 +293,17 @@ cdef inline void make_keys(Grid* G, const double[:, ::1] x, const double* R2, in
     cdef int64_t f
     cdef int64_t cc[3]
     cdef int q, L
-    cdef double rm
+    cdef double rm, r2m, v, m2 = (1.0 + support_margin()) * (1.0 + support_margin())
     cdef uint64_t k
     for f in range(N):
         L = 0
-        if G.nlev > 1:
+        if 1 < G.nlev <= 6:
+            # the lowest level whose cells hold the support: a few compares of squares
+            # (the margin covers their rounding), no root or logarithm per node
+            r2m = R2[f] * m2
+            while L < G.nlev - 1 and r2m > G.sz2[L]:
+                L += 1
+        elif G.nlev > 1:
             rm = sqrt(R2[f]) * (1.0 + support_margin())
             L = G.nlev - 1 - <int>floor(log2(G.s_top / rm))
             if L < 0:
@@ -311,11 +319,15 @@ cdef inline void make_keys(Grid* G, const double[:, ::1] x, const double* R2, in
         cc[1] = 0
         cc[2] = 0
         for q in range(G.dim):
-            cc[q] = <int64_t>floor((x[f, q] - G.lo[q]) * G.inv_s[L])
-            if cc[q] < 0:
-                cc[q] = 0
-            if cc[q] > G.cmax:
+            # floor, clamped to [0, cmax]: a truncating conversion once the value is
+            # known to lie inside (floor is a library call on baseline x86-64)
+            v = (x[f, q] - G.lo[q]) * G.inv_s[L]
+            if v >= <double>G.cmax:
                 cc[q] = G.cmax
+            elif v > 0.0:
+                cc[q] = <int64_t>v
+            else:
+                cc[q] = 0
         k = ((<uint64_t>L) << LEVEL_SHIFT) | morton_encode(G.dim, cc[0], cc[1], cc[2])
         keys[f] = k
         if hist != NULL:
