@@ -121,7 +121,11 @@ def test_hook_writes_must_be_field_names(bad):
 
     db, hydro = _problem()
     hydro.hook_writes = bad
-    integ = SynchronousRK2(db, [hydro], dt_max=2e-3)
+    # the contract check when the package is appended ...
+    with pytest.raises(sph.ContractError, match="hook_writes"):
+        SynchronousRK2(db, [hydro], dt_max=2e-3)
+    # ... and the step itself, without that check
+    integ = SynchronousRK2(db, [hydro], dt_max=2e-3, check_contracts=False)
     with pytest.raises(sph.StepFailedError, match="hook_writes") as info:
         integ.step(1.0)
     assert isinstance(info.value.__cause__, sph.ValidationError)
