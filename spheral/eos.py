@@ -129,6 +129,30 @@ class EquationOfState(ABC):
     def dp_drho(self, rho, eps, out=None):
         """:math:`(\\partial P/\\partial \\rho)_\\varepsilon`."""
 
+    def fused_form(self):
+        r"""The compiled per-node form of :meth:`pressure` and :meth:`sound_speed`, or None.
+
+        Physics packages that evaluate the EOS inside one of their own node passes (the SPH
+        density pass forms P and c where it forms rho) ask for it. ``None`` (the default,
+        and what a plugin EOS returns unless it is one of the forms) means "call
+        :meth:`pressure` and :meth:`sound_speed`".
+
+        Returns
+        -------
+        tuple or None
+            ``(kind, a, b, min_pressure, max_pressure)`` with ``kind`` 1: :math:`P =
+            \mathrm{clip}((\rho\varepsilon) a)`, :math:`c = \sqrt{\max(\varepsilon,
+            0)\,b}`; ``kind`` 2: :math:`P = \mathrm{clip}(\rho a)`, :math:`c = b` -- the
+            same operations, in the same order, as the methods, so the results agree bit
+            for bit.
+        """
+        return None
+
+    def _own_methods(self, cls):
+        # a subclass that redefines pressure or sound speed is not the compiled form
+        t = type(self)
+        return t.pressure is cls.pressure and t.sound_speed is cls.sound_speed
+
     def _limit(self, p):
         if self.min_pressure > -np.inf or self.max_pressure < np.inf:
             np.clip(p, self.min_pressure, self.max_pressure, out=p)
@@ -196,6 +220,15 @@ class GammaLawGas(EquationOfState):
 
     def __repr__(self):
         return f"GammaLawGas(gamma={self.gamma!r}, mu={self.mu!r})"
+
+    def fused_form(self):
+        """``(1, gamma - 1, gamma (gamma - 1), min_pressure, max_pressure)``; see
+        :meth:`EquationOfState.fused_form` (None for a subclass that redefines
+        :meth:`pressure` or :meth:`sound_speed`)."""
+        if not self._own_methods(GammaLawGas):
+            return None
+        return (_eos.GAMMA_LAW, self.gamma - 1.0, self.gamma * (self.gamma - 1.0),
+                self.min_pressure, self.max_pressure)
 
     def pressure(self, rho, eps, out=None):
         """Pressure :math:`(\\gamma-1)\\rho\\varepsilon`, clamped to the pressure limits.
@@ -364,6 +397,15 @@ class IsothermalGas(EquationOfState):
 
     def __repr__(self):
         return f"IsothermalGas(cs={self.cs!r})"
+
+    def fused_form(self):
+        """``(2, cs^2, cs, min_pressure, max_pressure)``; see
+        :meth:`EquationOfState.fused_form` (None for a subclass that redefines
+        :meth:`pressure` or :meth:`sound_speed`)."""
+        if not self._own_methods(IsothermalGas):
+            return None
+        return (_eos.ISOTHERMAL, self.cs * self.cs, self.cs, self.min_pressure,
+                self.max_pressure)
 
     def pressure(self, rho, eps, out=None):
         """Pressure :math:`c_s^2\\rho`, clamped to the pressure limits (``eps`` unused)."""

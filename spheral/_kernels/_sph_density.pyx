@@ -7,10 +7,27 @@
 # block in one vectorisable pass (_sph_kernel.kernel_eval_block), stage 3 adds the pairs
 # into their nodes -- node i's sums in locals over its run of pairs (pairs come sorted by
 # i), node j's in memory. Any pair order gives the same sums to round-off.
+#
+# The sums' outputs are accumulators. Asked to (``zero=True``), a pass clears them itself
+# with memset just before its loop instead of the caller filling them with numpy first:
+# the same lines are written again by the pair loop right after, and a memset of zero
+# bits costs less than numpy's strided fill (0.0 is all zero bits in IEEE 754).
+#
+# ``density_nodes`` can also evaluate the node list's equation of state on the density it
+# has just formed (pressure and sound speed in the same loop, instead of two more passes
+# over rho and eps afterwards). The forms are those of spheral.eos, written here in the
+# same order of operations as the compiled passes of _eos.pyx, so the results are the
+# same bit for bit (the EOS says which form it is with ``EquationOfState.fused_form``):
+#
+#   kind 1, gamma law   P = clip((rho * eps) * a, p_min, p_max)   c = sqrt(max(eps, 0) * b)
+#   kind 2, isothermal  P = clip(rho * a, p_min, p_max)           c = b
+#
+# with NaN propagated as numpy does (a NaN eps gives NaN P and c).
 
-from libc.math cimport fabs
+from libc.math cimport fabs, sqrt
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
+from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _BLOCK, _det, _norm, _hr_norm, _isotropic, _check_rows)
@@ -138,13 +155,15 @@ cdef void _det_pass(const Dim* tag, Py_ssize_t n, const double* H, double* out) 
 def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
                 const double[:, ::1] x, const double[:, ::1] H, const double[::1] m,
                 const int64_t[::1] list_id,
-                double[::1] rho, double[::1] wsum, double[::1] etawsum, bint scatter=False):
+                double[::1] rho, double[::1] wsum, double[::1] etawsum, bint scatter=False,
+                bint zero=False):
     """Pair sums for the SPH density and the grad-h correction (self terms excluded).
 
     Accumulates ``wsum_i += w(eta_i)``, ``etawsum_i += eta_i w'(eta_i)`` and (same node
     list only) ``rho_i += m_j w(eta_i) detH_i`` into both nodes of each pair, with
     ``eta_i = |H_i r_ij|``; with ``scatter`` the density takes the neighbour's smoothing
     scale instead, ``rho_i += m_j w(eta_j) detH_j`` (Spheral's computeSPHSumMassDensity).
+    With ``zero`` the three outputs are set to 0 first (every row, also without pairs).
     """
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
     cdef _Density A
@@ -157,6 +176,11 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     for name, arr in (("m", m), ("list_id", list_id), ("rho", rho), ("wsum", wsum),
                       ("etawsum", etawsum)):
         _check_rows(name, arr.shape[0], n)
+    if zero and n > 0:
+        with nogil:
+            memset(&rho[0], 0, n * sizeof(double))
+            memset(&wsum[0], 0, n * sizeof(double))
+            memset(&etawsum[0], 0, n * sizeof(double))
     if npairs == 0 or n == 0:
         return
     det = <double*> malloc(n * sizeof(double))
@@ -197,20 +221,65 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     free(det)
 
 
+cdef enum:
+    _EOS_NONE = 0
+    _EOS_GAMMA_LAW = 1
+    _EOS_ISOTHERMAL = 2
+
+
+cdef struct _EOSForm:
+    int kind
+    double a
+    double b
+    double p_min
+    double p_max
+    const double* eps       # per internal node of the list, like rho_out
+    double* P
+    double* cs
+
+
+cdef inline void _eos_at(const _EOSForm* E, Py_ssize_t ii, double r) noexcept nogil:
+    # pressure and sound speed of node ii at density r (the forms in the header)
+    cdef double e, p
+    if E.kind == _EOS_GAMMA_LAW:
+        e = E.eps[ii]
+        p = (r * e) * E.a
+        if p < E.p_min:
+            p = E.p_min
+        elif p > E.p_max:
+            p = E.p_max
+        E.P[ii] = p
+        if not (e > 0.0 or e != e):
+            e = 0.0
+        E.cs[ii] = sqrt(e * E.b)
+    else:
+        p = r * E.a
+        if p < E.p_min:
+            p = E.p_min
+        elif p > E.p_max:
+            p = E.p_max
+        E.P[ii] = p
+        E.cs[ii] = E.b
+
+
 cdef void _density_nodes(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double w0,
                          const double* m, const double* H, const double* rho_pairs,
                          const double* wsum, const double* etawsum, double rho_min,
                          double rho_max, bint do_rho, bint do_omega, double* rho_out,
-                         double* omega_out) noexcept nogil:
+                         double* omega_out, const _EOSForm* E) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t ii, i
     cdef double r, om
+    cdef bint do_eos = E.kind != _EOS_NONE
     for ii in range(n):
         i = start + ii
         if do_rho:
             r = rho_pairs[i] + m[i] * w0 * _det(&H[i * D * D], D)
             r = rho_min if r < rho_min else r
-            rho_out[ii] = rho_max if r > rho_max else r
+            r = rho_max if r > rho_max else r
+            rho_out[ii] = r
+            if do_eos:
+                _eos_at(E, ii, r)
         if do_omega:
             om = -etawsum[i] / (D * (wsum[i] + w0))
             omega_out[ii] = om if om > 1.0e-30 else 1.0
@@ -219,7 +288,9 @@ cdef void _density_nodes(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double 
 def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const double[::1] m,
                   const double[:, ::1] H, const double[::1] rho_pairs, const double[::1] wsum,
                   const double[::1] etawsum, double rho_min, double rho_max, bint do_rho,
-                  bint do_omega, double[::1] rho_out, double[::1] omega_out):
+                  bint do_omega, double[::1] rho_out, double[::1] omega_out,
+                  eos=None, const double[::1] eps=None, double[::1] P_out=None,
+                  double[::1] cs_out=None):
     """Finish the density and grad-h sums of :func:`density_sum` for ``n`` nodes.
 
     For flat nodes ``i = start .. start+n-1`` (one node list's internal nodes) writes
@@ -227,10 +298,27 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
     ``do_rho``) and ``omega_out[i - start] = -etawsum_i / (dim (wsum_i + w0))``, or 1
     where that is not above 1e-30 (when ``do_omega``; Spheral's
     computeSPHOmegaGradhCorrection). Disabled outputs may have length 0.
+
+    With ``eos`` = ``(kind, a, b, p_min, p_max)`` (``EquationOfState.fused_form``; needs
+    ``do_rho``) it also writes ``P_out`` and ``cs_out`` (length ``n``) from the new density
+    and ``eps`` (length ``n``, the list's specific thermal energy), by the forms in this
+    module's header.
     """
     cdef Py_ssize_t total = start + n
+    cdef _EOSForm E
+    E.kind = _EOS_NONE
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.density_nodes: dim must be 1, 2 or 3, got {dim}")
+    if eos is not None:
+        kind, E.a, E.b, E.p_min, E.p_max = eos
+        if kind not in (_EOS_GAMMA_LAW, _EOS_ISOTHERMAL):
+            raise ValueError(f"_sph.density_nodes: unknown equation-of-state form {kind!r}")
+        if not do_rho:
+            raise ValueError("_sph.density_nodes: the equation of state needs do_rho")
+        if eps is None or P_out is None or cs_out is None:
+            raise ValueError("_sph.density_nodes: the equation of state needs eps, P_out and "
+                             "cs_out")
+        E.kind = kind
     if n <= 0:
         return
     if start < 0:
@@ -242,18 +330,24 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
         _check_rows("rho_out", rho_out.shape[0], n)
     if do_omega:
         _check_rows("omega_out", omega_out.shape[0], n)
+    if E.kind != _EOS_NONE:
+        for name, arr in (("eps", eps), ("P_out", P_out), ("cs_out", cs_out)):
+            _check_rows(name, arr.shape[0], n)
+        E.eps = &eps[0]
+        E.P = &P_out[0]
+        E.cs = &cs_out[0]
     cdef double* ro = &rho_out[0] if do_rho else NULL
     cdef double* oo = &omega_out[0] if do_omega else NULL
     with nogil:
         if dim == 1:
             _density_nodes(<_D1*> NULL, start, n, w0, &m[0], &H[0, 0], &rho_pairs[0], &wsum[0],
-                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo)
+                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E)
         elif dim == 2:
             _density_nodes(<_D2*> NULL, start, n, w0, &m[0], &H[0, 0], &rho_pairs[0], &wsum[0],
-                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo)
+                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E)
         else:
             _density_nodes(<_D3*> NULL, start, n, w0, &m[0], &H[0, 0], &rho_pairs[0], &wsum[0],
-                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo)
+                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E)
 
 
 # == the zeroth moment of the ideal-H update =================================================
@@ -290,13 +384,14 @@ cdef void _moment_loop(const Dim* tag, const Geo* geo, Py_ssize_t npairs, const 
 def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
                       double norm, const double[:, ::1] x, const double[:, ::1] H,
                       const double[::1] m, const double[::1] rho, const int64_t[::1] list_id,
-                      double[::1] moment):
+                      double[::1] moment, bint zero=False):
     """Pair sums of the ideal-H zeroth moment, ``psi_i = sum_j f_ij |w'(eta_i)|``.
 
     Accumulates into both nodes of each pair, with ``eta_i = |H_i r_ij|`` (each node's
     own smoothing scale) and ``f_ij = 1`` within a node list, ``m_j rho_i / (m_i rho_j)``
     across lists (its inverse for node j): Spheral's SPH ideal-H moment, as
-    spheral.physics.smoothing_scale.zeroth_moment computes it.
+    spheral.physics.smoothing_scale.zeroth_moment computes it. With ``zero`` the moments
+    are set to 0 first (every row, also without pairs).
     """
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
     if dim < 1 or dim > 3:
@@ -306,6 +401,9 @@ def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int
     _check_rows("H", H.shape[0], n, H.shape[1], dim * dim)
     for name, arr in (("m", m), ("rho", rho), ("list_id", list_id), ("moment", moment)):
         _check_rows(name, arr.shape[0], n)
+    if zero and n > 0:
+        with nogil:
+            memset(&moment[0], 0, n * sizeof(double))
     if npairs == 0 or n == 0:
         return
     cdef bint iso

@@ -301,16 +301,15 @@ def zeroth_moment(db, kernel, cm=None, out=None, layout=None):
     n = lay.n_total
     dim = db.dim
     if out is None or out.shape != (n,):
-        out = np.zeros(n)
-    else:
-        out.fill(0.0)
+        out = np.empty(n)
+    # the pair pass zeroes the moments itself (zero=True)
     _sph.zeroth_moment_sum(
         pi, pj, dim, kernel.kind, kernel.norm,
         np.ascontiguousarray(lay.gather(HFN.position)),
         np.ascontiguousarray(lay.gather(HFN.H)).reshape(n, dim * dim),
         np.ascontiguousarray(lay.gather(HFN.mass)),
         np.ascontiguousarray(lay.gather(HFN.mass_density)),
-        lay.list_id, out)
+        lay.list_id, out, zero=True)
     return lay, out
 
 

@@ -341,10 +341,13 @@ class SPH(Physics):
         for nl in db.fluid_node_lists:
             if nl.eos is None:
                 raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
-            rho = nl.mass_density.values
-            eps = nl.specific_thermal_energy.values
-            nl.eos.pressure(rho, eps, out=self.pressure(nl).values)
-            nl.eos.sound_speed(rho, eps, out=self.sound_speed(nl).values)
+            self._eos_of(nl)
+
+    def _eos_of(self, nl):
+        rho = nl.mass_density.values
+        eps = nl.specific_thermal_energy.values
+        nl.eos.pressure(rho, eps, out=self.pressure(nl).values)
+        nl.eos.sound_speed(rho, eps, out=self.sound_speed(nl).values)
 
     # -- per-evaluation hooks ----------------------------------------------------------------------
     def initialize(self, t, dt, db, state, derivs):
@@ -369,22 +372,40 @@ class SPH(Physics):
         x = lay.gather(HFN.position)
         H = lay.gather(HFN.H).reshape(n, D * D)
         m = lay.gather(HFN.mass)
-        rho = self._buffer("density pairs", (n,), 0.0)
-        wsum = self._buffer("density wsum", (n,), 0.0)
-        ewsum = self._buffer("density etawsum", (n,), 0.0)
+        # accumulators: the pair pass zeroes them itself (zero=True)
+        rho = self._buffer("density pairs", (n,))
+        wsum = self._buffer("density wsum", (n,))
+        ewsum = self._buffer("density etawsum", (n,))
         rigorous = self.density_update == "rigorous_sum"
         # scatter form: each neighbour's mass spread with its own h (_scatter_density)
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
-                         rho, wsum, ewsum, scatter=True)
+                         rho, wsum, ewsum, scatter=True, zero=True)
         none = self._buffer("none", (0,))
+        generic = []
         for k, nl, s, ni in lay.segments():
-            # rho = clip(pairs + m w(0) det H, rho_min, rho_max); Omega of the grad-h sums
-            _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
-                               nl.rho_max, rigorous, self.gradh,
-                               nl.mass_density.values if rigorous else none,
-                               self.omega(nl).values if self.gradh else none)
-        if rigorous:
-            self._update_eos(db)
+            # rho = clip(pairs + m w(0) det H, rho_min, rho_max); Omega of the grad-h sums;
+            # with the rigorous sum, P and c of the new rho where the EOS has a compiled form
+            # (one pass instead of two more over rho and eps)
+            form = None
+            if rigorous:
+                if nl.eos is None:
+                    raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
+                form = nl.eos.fused_form()
+                if form is None:
+                    generic.append(nl)
+            if form is None:
+                _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
+                                   nl.rho_max, rigorous, self.gradh,
+                                   nl.mass_density.values if rigorous else none,
+                                   self.omega(nl).values if self.gradh else none)
+            else:
+                _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
+                                   nl.rho_max, True, self.gradh, nl.mass_density.values,
+                                   self.omega(nl).values if self.gradh else none, form,
+                                   nl.specific_thermal_energy.values,
+                                   self.pressure(nl).values, self.sound_speed(nl).values)
+        for nl in generic:
+            self._eos_of(nl)
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         from ..._kernels import _sph
