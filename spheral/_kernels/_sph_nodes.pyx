@@ -2,10 +2,17 @@
 #
 # Layout as described in _sph.pyx. ``finish_nodes`` runs over one node list's internal
 # nodes after the pair pass; ``compatible_energy`` is the pair pass of the compatible
-# specific-energy update (node i's share summed in a local over its run of pairs).
+# specific-energy update (node i's share summed in a local over its run of pairs). With one
+# node list it also applies the increment eps += multiplier * rate to the internal nodes,
+# "check, then write" as spheral._kernels._policy_ops.increment (same expression, so the same
+# bits): a first pass sums x - x of every new value in eight independent chains (+0.0 for a
+# finite x, NaN otherwise), and only if all are zero does a second pass store, so a
+# non-finite result leaves eps as it was. The rate buffer is zeroed by the call itself
+# (memset) instead of by a numpy fill before it.
 
-from libc.math cimport sqrt, fabs, HUGE_VAL
+from libc.math cimport sqrt, fabs, isfinite, HUGE_VAL
 from libc.stdint cimport int64_t
+from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, _det, _inverse, _max, _sgn_nb, _check_rows)
@@ -235,10 +242,42 @@ cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
         DepsDt[cur] += si
 
 
+cdef bint _increment_finite(const double* f, const double* df, double m,
+                            Py_ssize_t n) noexcept nogil:
+    # True when every f[i] + m * df[i] is finite (see the header)
+    cdef double s[8]
+    cdef double x
+    cdef Py_ssize_t i, k, n8 = n - n % 8
+    for k in range(8):
+        s[k] = 0.0
+    for i in range(0, n8, 8):
+        for k in range(8):
+            x = f[i + k] + m * df[i + k]
+            s[k] = s[k] + (x - x)
+    for i in range(n8, n):
+        x = f[i] + m * df[i]
+        s[0] = s[0] + (x - x)
+    return ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7])) == 0.0
+
+
+cdef Py_ssize_t _increment(double* f, const double* df, double m, Py_ssize_t n) noexcept nogil:
+    # f += m * df unless some result is not finite; -1 or the first bad index
+    cdef Py_ssize_t i
+    if _increment_finite(f, df, m, n):
+        for i in range(n):
+            f[i] += m * df[i]
+        return -1
+    for i in range(n):
+        if not isfinite(f[i] + m * df[i]):
+            return i
+    return -1
+
+
 def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
                       const double[::1] m, const double[:, ::1] v, const double[:, ::1] a_tot,
                       const double[::1] DepsDt0, const double[:, ::1] pacc,
-                      const signed char[::1] local, double hdt, double[::1] DepsDt):
+                      const signed char[::1] local, double hdt, double[::1] DepsDt,
+                      bint zero=False, double[::1] eps=None, double multiplier=0.0):
     """Owen (2014) compatible specific-energy rate from stored pair accelerations.
 
     With time-centred velocities ``v^{1/2} = v + hdt a`` and ``du_ij = (v_j^{1/2} -
@@ -250,8 +289,18 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
     Pairs flagged in ``local`` (a ghost partner whose boundary image pair is absent) give
     node i the work done on it, ``-a_ij . v_i^{1/2}``, and nothing to the ghost, so the
     energy of the internal nodes is conserved for them too.
+
+    With ``zero`` the rates ``DepsDt`` are set to 0 first (else they are added to). With
+    ``eps`` (the internal nodes ``0 .. len(eps)-1`` of a single node list) the increment
+    ``eps += multiplier * DepsDt`` follows, unless some result is not finite, in which case
+    ``eps`` is left unchanged.
+
+    Returns
+    -------
+    int
+        -1, or the index of the first node whose new ``eps`` is not finite.
     """
-    cdef Py_ssize_t n = m.shape[0], npairs = pi.shape[0]
+    cdef Py_ssize_t n = m.shape[0], npairs = pi.shape[0], bad = -1
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.compatible_energy: dim must be 1, 2 or 3, got {dim}")
     _check_rows("pj", pj.shape[0], npairs)
@@ -261,15 +310,25 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
         _check_rows(name, arr.shape[0], n, arr.shape[1], dim)
     for name, arr in (("DepsDt0", DepsDt0), ("DepsDt", DepsDt)):
         _check_rows(name, arr.shape[0], n)
-    if npairs == 0 or n == 0:
-        return
-    with nogil:
-        if dim == 1:
-            _compatible_loop(<_D1*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                             &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
-        elif dim == 2:
-            _compatible_loop(<_D2*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                             &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
-        else:
-            _compatible_loop(<_D3*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                             &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+    cdef Py_ssize_t n_eps = 0 if eps is None else eps.shape[0]
+    if n_eps > n:
+        raise ValueError(f"_sph.compatible_energy: eps has {n_eps} rows, more than the {n} "
+                         "nodes")
+    if zero and n > 0:
+        with nogil:
+            memset(&DepsDt[0], 0, n * sizeof(double))
+    if npairs > 0 and n > 0:
+        with nogil:
+            if dim == 1:
+                _compatible_loop(<_D1*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
+                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+            elif dim == 2:
+                _compatible_loop(<_D2*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
+                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+            else:
+                _compatible_loop(<_D3*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
+                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+    if n_eps > 0:
+        with nogil:
+            bad = _increment(&eps[0], &DepsDt[0], multiplier, n_eps)
+    return bad

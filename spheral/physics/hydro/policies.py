@@ -10,6 +10,7 @@ energy is conserved to round-off.
 
 import numpy as np
 
+from ..._kernels import _eos
 from ..._kernels import _policy_ops as _ops
 from ...errors import MissingDerivativeError, PolicyError
 from ...field_names import HydroFieldNames as HFN
@@ -31,8 +32,11 @@ def _eos_of(key, field):
 class _EOSPolicy(FieldUpdatePolicy):
     """Shared body: ``f = eos.<method>(rho, eps)`` on the internal nodes of one node list.
 
-    The EOS writes into scratch storage kept by the policy; the field is replaced only if
-    every value is finite (check, then write), so State needs no snapshot of it.
+    The field is replaced only if every value is finite (check, then write), so State
+    needs no snapshot of it. An EOS with a compiled form (``EquationOfState.fused_form``)
+    is evaluated by one compiled call that checks every value without storing it and then
+    stores (``spheral._kernels._eos.update_pressure`` / ``update_sound_speed``); any other
+    EOS writes into scratch storage kept by the policy, which is checked and copied.
     """
 
     _method = None
@@ -42,19 +46,37 @@ class _EOSPolicy(FieldUpdatePolicy):
         super().__init__(depends_on=(HFN.mass_density, HFN.specific_thermal_energy))
         self._scratch = {}
 
+    def _fused(self, form, rho, eps, target):
+        raise NotImplementedError
+
     def update(self, key, state, derivs, multiplier, t, dt):
         f = state[key]
         nl = f.node_list.name
         rho = state[HFN.mass_density + KEY_SEPARATOR + nl]
         eps = state[HFN.specific_thermal_energy + KEY_SEPARATOR + nl]
         target = f.values
+        eos = _eos_of(key, f)
+        form = eos.fused_form()
+        if form is not None and target.ndim == 1:
+            r, e = rho.values, eps.values
+            if (r.shape == target.shape and e.shape == target.shape
+                    and r.flags.c_contiguous and e.flags.c_contiguous
+                    and target.flags.c_contiguous):
+                if self._fused(form, r, e, target) >= 0:
+                    self._raise(key, f, eos, r, e)
+                return
         new = self._scratch.get(key)
         if new is None or new.shape != target.shape:
             new = self._scratch[key] = np.empty(target.shape)
-        getattr(_eos_of(key, f), self._method)(rho.values, eps.values, out=new)
+        getattr(eos, self._method)(rho.values, eps.values, out=new)
         if _ops.replace(target.reshape(-1), new.reshape(-1)) >= 0:
             from ...state.policies import raise_nonfinite
             raise_nonfinite(key, f, new.copy(), f"{type(self).__name__} update")
+
+    def _raise(self, key, f, eos, rho, eps):
+        from ...state.policies import raise_nonfinite
+        raise_nonfinite(key, f, getattr(eos, self._method)(rho, eps),
+                        f"{type(self).__name__} update")
 
     def update_as_increment(self, key, state, derivs, multiplier, t, dt):
         self.update(key, state, derivs, multiplier, t, dt)
@@ -77,6 +99,9 @@ class PressurePolicy(_EOSPolicy):
 
     _method = "pressure"
 
+    def _fused(self, form, rho, eps, target):
+        return _eos.update_pressure(form, rho, eps, target)
+
 
 class SoundSpeedPolicy(_EOSPolicy):
     r"""Sound speed from the node list's EOS: :math:`c_i = c(\rho_i, \varepsilon_i)`.
@@ -91,6 +116,9 @@ class SoundSpeedPolicy(_EOSPolicy):
     """
 
     _method = "sound_speed"
+
+    def _fused(self, form, rho, eps, target):
+        return _eos.update_sound_speed(form, eps, target)
 
 
 class PairAccelerations:
@@ -310,30 +338,34 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
                 f"{n_total} nodes (internal + ghost), the State has {m.shape[0]}; ghost nodes "
                 "changed between the derivative evaluation and this update")
         dim = v.shape[1]
-        out = self._rate_buffer(n_total)
-        _sph.compatible_energy(pairs.i, pairs.j, dim, np.ascontiguousarray(m),
-                               np.ascontiguousarray(v), np.ascontiguousarray(a),
-                               np.ascontiguousarray(r0), pairs.values, pairs.local, 0.5 * multiplier,
-                               out)
+        out = self._rate_buffer(n_total)      # zeroed by the pair pass (zero=True)
+        args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
+                np.ascontiguousarray(a), np.ascontiguousarray(r0), pairs.values, pairs.local,
+                0.5 * multiplier, out)
+        if len(eps_fields) == 1:
+            # one list: the pair pass applies the increment too (check, then write)
+            f = eps_fields[0]
+            if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier) >= 0:
+                self._raise_nonfinite(state, f, out[:f.node_list.n_internal], multiplier)
+            return
+        _sph.compatible_energy(*args, zero=True)
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
-        if len(eps_fields) > 1:
-            # every list is checked before any is written: the policy is atomic
-            for f, r in zip(eps_fields, rates):
-                if _ops.first_bad_increment(f.values, r, multiplier) >= 0:
-                    self._raise_nonfinite(state, f, r, multiplier)
+        # every list is checked before any is written: the policy is atomic
+        for f, r in zip(eps_fields, rates):
+            if _ops.first_bad_increment(f.values, r, multiplier) >= 0:
+                self._raise_nonfinite(state, f, r, multiplier)
         for f, r in zip(eps_fields, rates):
             if _ops.increment(f.values, r, multiplier) >= 0:
                 self._raise_nonfinite(state, f, r, multiplier)
 
     def _rate_buffer(self, n):
-        # the per-node energy rate the pair pass sums into, kept between updates
+        # the per-node energy rate the pair pass sums into, kept between updates (the pass
+        # zeroes it)
         buf = getattr(self, "_rate", None)
         if buf is None or buf.shape[0] < n:
             buf = self._rate = np.empty(max(n, 1))
-        buf = buf[:n]
-        buf.fill(0.0)
-        return buf
+        return buf[:n]
 
     @staticmethod
     def _raise_nonfinite(state, f, rate, multiplier):
