@@ -64,7 +64,8 @@ cdef inline Py_ssize_t _nodes(const int D, Py_ssize_t n, const double* H, const 
                               const double* slope, Py_ssize_t m, const int64_t* index,
                               Py_ssize_t j0, int shift, double n_per_h,
                               double h_min, double h_max, double* dH, double* H_new,
-                              double* moment_out, double* max_change) noexcept nogil:
+                              double* moment_out, bint measure,
+                              double* max_change) noexcept nogil:
     # inline, and called with a literal D: the small loops over components unroll
     cdef Py_ssize_t i, j, bad = -1
     cdef int a, DD = D * D
@@ -147,8 +148,8 @@ cdef inline Py_ssize_t _nodes(const int D, Py_ssize_t n, const double* H, const 
         for a in range(D):
             trn += row[a * (D + 1)] * f
         # change = max |trn / tr - 1|: a node is measured (one division) only when it
-        # may raise the maximum
-        if fabs(trn - tr) >= change * tr:
+        # may raise the maximum, and only when the caller wants the maximum
+        if measure and fabs(trn - tr) >= change * tr:
             c = fabs(trn * (1.0 / tr) - 1.0)
             change = c if c > change else change
         if moment_out != NULL:
@@ -190,7 +191,7 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
                     const double[::1] table_slope, const int64_t[::1] table_index,
                     Py_ssize_t table_j0, int table_shift,
                     double n_per_h, double h_min, double h_max, double[:, ::1] dH,
-                    double[:, ::1] H_new, double[::1] moment_out):
+                    double[:, ::1] H_new, double[::1] moment_out, bint measure_change=True):
     """One node list's smoothing-scale pass: ``dH``, the ideal ``H_new`` and its moment.
 
     For internal nodes ``i = 0 .. n-1`` with flat index ``start + i``: writes
@@ -206,7 +207,9 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
     (bad, max_change) : (int, float)
         ``bad`` is the first node whose H trace, moment or result is not finite and
         positive (-1 if none; its outputs are unspecified), ``max_change`` the largest
-        ``|tr(H_new)/tr(H) - 1|`` (0 without ``H_new``).
+        ``|tr(H_new)/tr(H) - 1|`` (0 without ``H_new``, or when not ``measure_change``:
+        the derivative evaluation does not use it, and measuring costs a compare per
+        node and a division per new maximum).
     """
     if dim < 1 or dim > 3:
         raise ValueError(f"_smoothing.smoothing_nodes: dim must be 1, 2 or 3, got {dim}")
@@ -258,11 +261,11 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
     with nogil:
         if dim == 1:
             bad = _nodes(1, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,
-                         n_per_h, h_min, h_max, dhp, hn, mo, &change)
+                         n_per_h, h_min, h_max, dhp, hn, mo, measure_change, &change)
         elif dim == 2:
             bad = _nodes(2, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,
-                         n_per_h, h_min, h_max, dhp, hn, mo, &change)
+                         n_per_h, h_min, h_max, dhp, hn, mo, measure_change, &change)
         else:
             bad = _nodes(3, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,
-                         n_per_h, h_min, h_max, dhp, hn, mo, &change)
+                         n_per_h, h_min, h_max, dhp, hn, mo, measure_change, &change)
     return bad, change

@@ -334,8 +334,10 @@ def _flat_tensors(values):
     return flat
 
 
-def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out):
-    """Run the compiled smoothing-scale node pass over one node list; returns max h change."""
+def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
+               measure_change=True):
+    """Run the compiled smoothing-scale node pass over one node list; returns max h change
+    (0 unless ``measure_change``)."""
     from .._kernels import _smoothing
 
     if moment is None:
@@ -346,7 +348,7 @@ def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out):
     bad, change = _smoothing.smoothing_nodes(start, nl.n_internal, nl.dim, H, grad, moment,
                                              tn, ts, slope, index, j0, shift, float(nl.n_per_h),
                                              float(nl.h_min), float(nl.h_max), dH, H_new,
-                                             moment_out)
+                                             moment_out, measure_change)
     if bad >= 0:
         tr = float(np.trace(H[bad].reshape(nl.dim, nl.dim)))
         psi = float(moment[start + bad]) if moment.shape[0] else float("nan")
@@ -472,7 +474,7 @@ class SmoothingScale(Physics):
                 H_new, moment_out = _no_rows((0, nl.dim * nl.dim)), _no_rows((0,))
             _node_pass(self.label(), nl, s, _flat_tensors(nl.H.values), _flat_tensors(grad),
                        moment, self._table, _flat_tensors(self._claim(self._dH[nl.name])),
-                       H_new, moment_out)
+                       H_new, moment_out, measure_change=False)
 
     def dt(self, db, state, derivs, t):
         return -1.0, f"{self.label()}: no time-step vote"

@@ -298,3 +298,45 @@ def test_sph_with_a_plugin_eos_takes_the_generic_path_to_the_same_bits():
     for key in fused:
         assert np.all(np.isfinite(fused[key])), key
         assert _bits_equal(fused[key], generic[key]), key
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_smoothing_pass_without_the_change_measure_writes_the_same(dim):
+    """The derivative evaluation does not ask for max |h change|: the outputs are the same
+    bits, the change is reported as 0."""
+    from spheral._kernels import _smoothing
+    from spheral.kernels import WendlandC4
+    from spheral.physics.smoothing_scale import _MomentTable
+
+    rng = np.random.default_rng(30 + dim)
+    n, n_per_h = 300, 1.4
+    H = (np.eye(dim)[None] * rng.uniform(2.0, 6.0, (n, 1, 1))).reshape(n, dim * dim)
+    grad = rng.normal(size=(n, dim * dim))
+    table = _MomentTable(WendlandC4(dim))
+    tab = table.compiled(4.0 * n_per_h)
+    psi = rng.uniform(0.2, 1.5, n) * float(np.interp(n_per_h, table.n, table.s))
+    outs = []
+    for measure in (True, False):
+        dH, Hn, mo = np.empty((n, dim * dim)), np.empty((n, dim * dim)), np.empty(n)
+        bad, change = _smoothing.smoothing_nodes(0, n, dim, H, grad, psi, *tab, n_per_h, 0.01,
+                                                 10.0, dH, Hn, mo, measure_change=measure)
+        assert bad == -1
+        outs.append((change, dH, Hn, mo))
+    (c1, *a), (c0, *b) = outs
+    tr0, tr1 = H[:, ::dim + 1].sum(axis=1), a[1][:, ::dim + 1].sum(axis=1)
+    assert c1 == pytest.approx(np.max(np.abs(tr1 / tr0 - 1.0)), rel=1e-12) and c1 > 0.0
+    assert c0 == 0.0
+    assert all(_bits_equal(x, y) for x, y in zip(a, b))
+
+
+def test_layouts_share_one_read_only_list_id_per_set_of_sizes():
+    from spheral.physics.hydro._layout import Layout
+
+    lists = [sph.FluidNodeList(f"g{k}", n=3 + k, dim=1, eos=GammaLawGas(1.4)) for k in range(2)]
+    db = sph.DataBase(lists)
+    a, b = Layout(db, None), Layout(db, None)
+    np.testing.assert_array_equal(a.list_id, [0, 0, 0, 1, 1, 1, 1])
+    assert a.list_id is b.list_id and not a.list_id.flags.writeable
+    lists[1].set_ghost_count(2)                       # other sizes: other ids
+    c = Layout(db, None)
+    np.testing.assert_array_equal(c.list_id, [0, 0, 0] + [1] * 6)

@@ -14,9 +14,31 @@ from ...nodes import FluidNodeList
 
 __all__ = ["Layout", "refresh_ghosts"]
 
+# node-list ids per flat node, read-only and shared by every Layout of the same list sizes:
+# the connectivity map (hence the Layout) is rebuilt every step, the sizes seldom change,
+# and np.repeat over every node was a pass per Layout (two Layouts per step)
+_LIST_IDS = {}
+_LIST_IDS_KEPT = 4
+
+
+def _list_ids(sizes):
+    key = tuple(int(s) for s in sizes)
+    ids = _LIST_IDS.get(key)
+    if ids is None:
+        ids = np.repeat(np.arange(len(key), dtype=np.int64), key)
+        ids.setflags(write=False)
+        if len(_LIST_IDS) >= _LIST_IDS_KEPT:
+            _LIST_IDS.clear()
+        _LIST_IDS[key] = ids
+    return ids
+
 
 class Layout:
-    """Offsets, node-list ids and pair indices of the fluid nodes for one evaluation."""
+    """Offsets, node-list ids and pair indices of the fluid nodes for one evaluation.
+
+    ``list_id`` (int64, one per flat node) is read-only and shared between layouts of
+    the same node-list sizes.
+    """
 
     def __init__(self, db, cm):
         self.db = db
@@ -28,7 +50,7 @@ class Layout:
         np.cumsum(sizes, out=self.offsets[1:])
         self.n_total = int(self.offsets[-1])
         self.single = len(self.lists) == 1
-        self.list_id = np.repeat(np.arange(len(sizes), dtype=np.int64), sizes)
+        self.list_id = _list_ids(sizes)          # read-only
         self.all_fluid = all(isinstance(nl, FluidNodeList) for nl in db.node_lists)
         self.dim = db.dim
 

@@ -448,7 +448,7 @@ class SPH(Physics):
         n_per_h = lists[0].n_per_h
         eta_crit = getattr(Q, "eta_crit_frac", 1.0) / n_per_h
         eta_fold = getattr(Q, "eta_fold_frac", 0.2) / n_per_h
-        WnPerh = float(self.kernel.w(1.0 / n_per_h))
+        WnPerh = self._w_at(1.0 / n_per_h)
 
         # the pair loop overwrites its outputs (zero=False); the node pass writes only
         # internal nodes of DrhoDt and DxDt (their ghost rows are zeroed)
@@ -632,6 +632,14 @@ class SPH(Physics):
         cached = getattr(self, "_lay", None)
         if cached is None or cached[0] is not cm or cached[1] != sizes or cached[2].db is not db:
             self._lay = cached = (cm, sizes, Layout(db, cm))
+        return cached[2]
+
+    def _w_at(self, eta):
+        """``kernel.w(eta)`` as a float, kept for the last ``eta`` (the tensile correction's
+        W(1/n_per_h), the same every evaluation)."""
+        cached = self._scratch.get("w at")
+        if cached is None or cached[0] is not self.kernel or cached[1] != eta:
+            cached = self._scratch["w at"] = (self.kernel, eta, float(self.kernel.w(eta)))
         return cached[2]
 
     def _ones(self, n):
