@@ -115,6 +115,9 @@ def test_pair_passes_zero_their_accumulators_themselves(dim):
     m, rho = rng.uniform(0.5, 1.5, n), rng.uniform(0.5, 1.5, n)
     lid = (np.arange(n) >= 30).astype(np.int64)
     pi, pj = _pairs(n, rng)
+    # any pair order: the passes clear each node just before its first sum
+    perm = rng.permutation(pi.size)
+    pi, pj = np.ascontiguousarray(pi[perm]), np.ascontiguousarray(pj[perm])
     args = (pi, pj, dim, kernel.kind, kernel.norm, x, H, m, lid)
     ref = [np.zeros(n) for _ in range(3)]
     _sph.density_sum(*args, *ref, scatter=True)
@@ -174,6 +177,26 @@ def test_compatible_energy_applies_the_increment_of_one_list(dim):
     assert _bits_equal(eps, eps0)
     with pytest.raises(ValueError, match="eps has"):
         _sph.compatible_energy(*args, got_rate, eps=np.ones(n + 1))
+
+
+@pytest.mark.parametrize("dim", [1, 3])
+def test_compatible_energy_zeroes_its_rates_in_any_pair_order(dim):
+    n = 70
+    rng, args = _energy_problem(dim, n, 95 + dim)
+    perm = rng.permutation(args[0].size)
+    pi, pj = (np.ascontiguousarray(a[perm]) for a in args[:2])
+    args = (pi, pj) + args[2:7] + (np.ascontiguousarray(args[7][perm]),
+                                   np.ascontiguousarray(args[8][perm]), args[9])
+    ref = np.zeros(n)
+    _sph.compatible_energy(*args, ref)
+    got = np.full(n, np.nan)
+    _sph.compatible_energy(*args, got, zero=True)
+    assert _bits_equal(got, ref) and np.count_nonzero(ref) > n // 2
+    none = np.zeros(0, np.int64)
+    got[:] = np.nan
+    _sph.compatible_energy(none, none, dim, *args[3:7], np.zeros((0, dim)), np.zeros(0, np.int8),
+                           args[9], got, zero=True)
+    assert np.all(got == 0.0)
 
 
 @pytest.mark.parametrize("eos", EOSES, ids=EOS_IDS)
