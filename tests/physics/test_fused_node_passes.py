@@ -363,3 +363,47 @@ def test_layouts_share_one_read_only_list_id_per_set_of_sizes():
     lists[1].set_ghost_count(2)                       # other sizes: other ids
     c = Layout(db, None)
     np.testing.assert_array_equal(c.list_id, [0, 0, 0] + [1] * 6)
+
+
+def test_ghost_pair_flags_kept_per_layout_follow_the_positions():
+    """The image-pair matching is kept for a layout; the separation check is redone at
+    every call, and the flags equal those of a package that has seen nothing before."""
+    from spheral.boundaries import ReflectingBoundary
+    from spheral.kernels import NBSpline
+    from spheral.physics.hydro import SPH
+    from spheral.physics.hydro._layout import Layout, refresh_ghosts
+
+    W = NBSpline(5, 1)
+    n = 30
+    dx = 1.0 / n
+    nodes = sph.FluidNodeList("gas", n=n, dim=1, eos=GammaLawGas(5.0 / 3.0), n_per_h=1.35,
+                              kernel_extent=W.kernel_extent)
+    nodes.position.values[:, 0] = (np.arange(n) + 0.5) * dx
+    nodes.mass[:] = dx
+    nodes.mass_density[:] = 1.0
+    nodes.H.values[...] = 1.0 / (1.35 * dx)
+    db = sph.DataBase([nodes])
+    walls = [ReflectingBoundary(point=(0.0,), normal=(1.0,)),
+             ReflectingBoundary(point=(1.0,), normal=(-1.0,))]
+
+    def fresh(lay, pi, pj):
+        other = SPH(db, W)
+        for b in walls:
+            other.append_boundary(b)
+        return other._unpaired_ghost_pairs(db, lay, pi, pj)
+
+    hydro = SPH(db, W)
+    for b in walls:
+        hydro.append_boundary(b)
+    refresh_ghosts(db, walls)
+    lay = Layout(db, db.update_connectivity_map())
+    pi, pj = lay.pairs()
+    first = hydro._unpaired_ghost_pairs(db, lay, pi, pj)
+    assert np.any(pj >= n) and not np.any(first)
+    # move one internal node near the wall (ghosts stay): its ghost pairs lose their images
+    nodes.position.values[1, 0] += 0.05 * dx
+    moved = hydro._unpaired_ghost_pairs(db, lay, pi, pj)
+    assert np.any(moved)
+    np.testing.assert_array_equal(moved, fresh(lay, pi, pj))
+    nodes.position.values[1, 0] -= 0.05 * dx
+    np.testing.assert_array_equal(hydro._unpaired_ghost_pairs(db, lay, pi, pj), first)

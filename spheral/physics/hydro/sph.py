@@ -538,15 +538,46 @@ class SPH(Physics):
                 flags.setflags(write=False)
                 self._scratch["no local pairs"] = flags
             return flags
-        flags = np.zeros(pi.shape[0], dtype=np.int8)
+        # The matching of image pairs depends only on the pairs and the ghost sets, which
+        # are those of the layout (a new connectivity map makes a new layout): it is done
+        # once per layout, and each evaluation checks only the separations of the
+        # candidate pairs at the current positions.
+        key = (lay, pi, pj)
+        walls = tuple(id(b) for b in self.boundaries)
+        cached = self._scratch.get("ghost pairs")
+        if (cached is None or cached[1] != walls
+                or any(a is not b for a, b in zip(cached[0], key))):
+            cached = self._scratch["ghost pairs"] = (key, walls) + self._image_pairs(lay, pi, pj)
+        base, cand = cached[2:]
+        if cand is None:
+            return base
+        k, i, g, c, g2 = cand
+        x = lay.gather(HFN.position)
+        d1 = np.einsum("ka,ka->k", x[i] - x[g], x[i] - x[g])
+        d2 = np.einsum("ka,ka->k", x[c] - x[g2], x[c] - x[g2])
+        ok = np.abs(d1 - d2) <= 1e-10 * np.maximum(d1, 1e-300)
+        flags = base.copy()
+        flags[k[ok]] = 0
+        return flags
+
+    def _image_pairs(self, lay, pi, pj):
+        """``(flags, candidates)`` of :meth:`_unpaired_ghost_pairs` for one layout.
+
+        ``flags`` (read-only int8 per pair) is 1 on every ghost pair; ``candidates`` is
+        ``(k, i, g, c, g')`` for the ghost pairs k = (i, g) whose image pair (c, g') is in
+        the pair list, or None. Every pass over all pairs but one (the ghost test of pj)
+        runs over the ghost pairs only.
+        """
         n = lay.n_total
         internal = np.zeros(n, dtype=bool)
         for k, nl, s, ni in lay.segments():
             internal[s:s + ni] = True
-        ghost_pair = ~internal[pj]
-        flags[ghost_pair] = 1
+        gk = np.flatnonzero(~internal[pj])            # the ghost pairs (pi is internal)
+        flags = np.zeros(pi.shape[0], dtype=np.int8)
+        flags[gk] = 1
+        flags.setflags(write=False)
         if len(self.boundaries) > 62:   # boundary sets are bit masks of an int64
-            return flags
+            return flags, None
         # internal root and set of boundaries (bit mask) of every ghost, in flat numbering;
         # boundaries are applied in order, so a later one images earlier ghosts (ghosts of
         # ghosts at edges and corners)
@@ -560,10 +591,12 @@ class SPH(Physics):
                 cs = np.asarray(bnd.control_nodes(nl), dtype=np.int64) + s
                 root[gs] = root[cs]
                 walls[gs] = walls[cs] | (1 << bi)
-        k = np.flatnonzero(ghost_pair & (walls[pj] != 0))
+        gi, gj = pi[gk], pj[gk]
+        walled = walls[gj] != 0
+        k = gk[walled]
         if k.size == 0:
-            return flags
-        i, g = pi[k], pj[k]
+            return flags, None
+        i, g = gi[walled], gj[walled]
         # g' = the ghost of i through the same boundaries; the boundary sets get compact
         # ids so that (set, root) fits one int64 key
         gh = np.flatnonzero(walls != 0)
@@ -578,17 +611,12 @@ class SPH(Physics):
         g2 = gh[at]
         ok = (gkey[at] == want) & internal[c]
         k, i, g, c, g2 = k[ok], i[ok], g[ok], c[ok], g2[ok]
-        # the image pair (c, g') must be in the list (among the ghost pairs) with the same
-        # separation
-        pkey = np.sort(pi[ghost_pair] * n + pj[ghost_pair])
+        # the image pair (c, g') must be in the list (among the ghost pairs); the caller
+        # checks that it has the same separation
+        pkey = np.sort(gi * n + gj)
         q = c * n + g2
         ok = pkey[np.clip(np.searchsorted(pkey, q), 0, pkey.size - 1)] == q
-        x = lay.gather(HFN.position)
-        d1 = np.einsum("ka,ka->k", x[i] - x[g], x[i] - x[g])
-        d2 = np.einsum("ka,ka->k", x[c] - x[g2], x[c] - x[g2])
-        ok &= np.abs(d1 - d2) <= 1e-10 * np.maximum(d1, 1e-300)
-        flags[k[ok]] = 0
-        return flags
+        return flags, (k[ok], i[ok], g[ok], c[ok], g2[ok])
 
     def finalize_derivatives(self, t, dt, db, state, derivs):
         """Copy boundary values into the ghosts of the hydro acceleration and energy rate.
