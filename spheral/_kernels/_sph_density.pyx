@@ -156,7 +156,7 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
                 const double[:, ::1] x, const double[:, ::1] H, const double[::1] m,
                 const int64_t[::1] list_id,
                 double[::1] rho, double[::1] wsum, double[::1] etawsum, bint scatter=False,
-                bint zero=False):
+                bint zero=False, double[::1] det_out=None):
     """Pair sums for the SPH density and the grad-h correction (self terms excluded).
 
     Accumulates ``wsum_i += w(eta_i)``, ``etawsum_i += eta_i w'(eta_i)`` and (same node
@@ -164,6 +164,8 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     ``eta_i = |H_i r_ij|``; with ``scatter`` the density takes the neighbour's smoothing
     scale instead, ``rho_i += m_j w(eta_j) detH_j`` (Spheral's computeSPHSumMassDensity).
     With ``zero`` the three outputs are set to 0 first (every row, also without pairs).
+    ``det_out`` (length n), when given, receives det H of every node (the pass's own
+    scratch otherwise), for :func:`density_nodes` to take instead of H.
     """
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
     cdef _Density A
@@ -181,14 +183,20 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
             memset(&rho[0], 0, n * sizeof(double))
             memset(&wsum[0], 0, n * sizeof(double))
             memset(&etawsum[0], 0, n * sizeof(double))
-    if npairs == 0 or n == 0:
+    cdef bint own_det = det_out is None
+    if not own_det:
+        _check_rows("det_out", det_out.shape[0], n)
+    if n == 0 or (npairs == 0 and own_det):
         return
-    det = <double*> malloc(n * sizeof(double))
-    if det == NULL:
-        raise MemoryError("_sph.density_sum: cannot allocate scratch")
+    if own_det:
+        det = <double*> malloc(n * sizeof(double))
+        if det == NULL:
+            raise MemoryError("_sph.density_sum: cannot allocate scratch")
+    else:
+        det = &det_out[0]
     A.npairs = npairs
-    A.pi = &pi[0]
-    A.pj = &pj[0]
+    A.pi = &pi[0] if npairs > 0 else NULL
+    A.pj = &pj[0] if npairs > 0 else NULL
     A.kind = kind
     A.norm = norm
     A.x = &x[0, 0]
@@ -218,7 +226,8 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
                 _density_loop(<_D3*> NULL, <_Iso*> NULL, &A)
             else:
                 _density_loop(<_D3*> NULL, <_Tensor*> NULL, &A)
-    free(det)
+    if own_det:
+        free(det)
 
 
 cdef enum:
@@ -266,7 +275,7 @@ cdef void _density_nodes(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double 
                          const double* m, const double* H, const double* rho_pairs,
                          const double* wsum, const double* etawsum, double rho_min,
                          double rho_max, bint do_rho, bint do_omega, double* rho_out,
-                         double* omega_out, const _EOSForm* E) noexcept nogil:
+                         double* omega_out, const _EOSForm* E, const double* det) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t ii, i
     cdef double r, om
@@ -274,7 +283,10 @@ cdef void _density_nodes(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double 
     for ii in range(n):
         i = start + ii
         if do_rho:
-            r = rho_pairs[i] + m[i] * w0 * _det(&H[i * D * D], D)
+            if det != NULL:
+                r = rho_pairs[i] + m[i] * w0 * det[i]
+            else:
+                r = rho_pairs[i] + m[i] * w0 * _det(&H[i * D * D], D)
             r = rho_min if r < rho_min else r
             r = rho_max if r > rho_max else r
             rho_out[ii] = r
@@ -290,7 +302,7 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
                   const double[::1] etawsum, double rho_min, double rho_max, bint do_rho,
                   bint do_omega, double[::1] rho_out, double[::1] omega_out,
                   eos=None, const double[::1] eps=None, double[::1] P_out=None,
-                  double[::1] cs_out=None):
+                  double[::1] cs_out=None, const double[::1] det=None):
     """Finish the density and grad-h sums of :func:`density_sum` for ``n`` nodes.
 
     For flat nodes ``i = start .. start+n-1`` (one node list's internal nodes) writes
@@ -302,7 +314,8 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
     With ``eos`` = ``(kind, a, b, p_min, p_max)`` (``EquationOfState.fused_form``; needs
     ``do_rho``) it also writes ``P_out`` and ``cs_out`` (length ``n``) from the new density
     and ``eps`` (length ``n``, the list's specific thermal energy), by the forms in this
-    module's header.
+    module's header. ``det`` (det H of every flat node, :func:`density_sum`'s
+    ``det_out``) replaces the determinants of ``H`` (then unused, and may have no rows).
     """
     cdef Py_ssize_t total = start + n
     cdef _EOSForm E
@@ -323,7 +336,14 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
         return
     if start < 0:
         raise ValueError(f"_sph.density_nodes: start must be >= 0, got {start}")
-    _check_rows("H", H.shape[0], total, H.shape[1], dim * dim)
+    cdef const double* pdet = NULL
+    cdef const double* pH = NULL
+    if det is None:
+        _check_rows("H", H.shape[0], total, H.shape[1], dim * dim)
+        pH = &H[0, 0]
+    else:
+        _check_rows("det", det.shape[0], total)
+        pdet = &det[0]
     for name, arr in (("m", m), ("rho_pairs", rho_pairs), ("wsum", wsum), ("etawsum", etawsum)):
         _check_rows(name, arr.shape[0], total)
     if do_rho:
@@ -340,14 +360,14 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
     cdef double* oo = &omega_out[0] if do_omega else NULL
     with nogil:
         if dim == 1:
-            _density_nodes(<_D1*> NULL, start, n, w0, &m[0], &H[0, 0], &rho_pairs[0], &wsum[0],
-                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E)
+            _density_nodes(<_D1*> NULL, start, n, w0, &m[0], pH, &rho_pairs[0], &wsum[0],
+                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E, pdet)
         elif dim == 2:
-            _density_nodes(<_D2*> NULL, start, n, w0, &m[0], &H[0, 0], &rho_pairs[0], &wsum[0],
-                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E)
+            _density_nodes(<_D2*> NULL, start, n, w0, &m[0], pH, &rho_pairs[0], &wsum[0],
+                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E, pdet)
         else:
-            _density_nodes(<_D3*> NULL, start, n, w0, &m[0], &H[0, 0], &rho_pairs[0], &wsum[0],
-                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E)
+            _density_nodes(<_D3*> NULL, start, n, w0, &m[0], pH, &rho_pairs[0], &wsum[0],
+                           &etawsum[0], rho_min, rho_max, do_rho, do_omega, ro, oo, &E, pdet)
 
 
 # == the zeroth moment of the ideal-H update =================================================

@@ -407,3 +407,34 @@ def test_ghost_pair_flags_kept_per_layout_follow_the_positions():
     np.testing.assert_array_equal(moved, fresh(lay, pi, pj))
     nodes.position.values[1, 0] -= 0.05 * dx
     np.testing.assert_array_equal(hydro._unpaired_ghost_pairs(db, lay, pi, pj), first)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_density_pass_hands_det_h_to_the_node_pass(dim):
+    """det H from the pair pass (``det_out``) in the node pass gives the density of H."""
+    from spheral.kernels import WendlandC4
+
+    kernel = WendlandC4(dim)
+    n = 40
+    rng = np.random.default_rng(60 + dim)
+    x = rng.uniform(0.0, 1.0, (n, dim))
+    A = rng.normal(scale=0.3, size=(n, dim, dim))
+    H = (np.eye(dim)[None] * 3.0 + np.einsum("kab,kcb->kac", A, A)).reshape(n, dim * dim)
+    m = rng.uniform(0.5, 1.5, n)
+    lid = np.zeros(n, np.int64)
+    for pi, pj in (_pairs(n, rng), (np.zeros(0, np.int64), np.zeros(0, np.int64))):
+        sums = [np.empty(n) for _ in range(3)]
+        det = np.full(n, np.nan)
+        _sph.density_sum(pi, pj, dim, kernel.kind, kernel.norm, x, H, m, lid, *sums,
+                         scatter=True, zero=True, det_out=det)
+        np.testing.assert_allclose(det, np.linalg.det(H.reshape(n, dim, dim)), rtol=1e-13)
+        outs = []
+        for kw in ({}, {"det": det}):
+            rho, om = np.empty(n - 5), np.empty(n - 5)
+            _sph.density_nodes(5, n - 5, dim, 0.4, m, H if not kw else np.zeros((0, dim * dim)),
+                               *sums, 0.0, 50.0, True, True, rho, om, **kw)
+            outs.append((rho, om))
+        assert all(_bits_equal(a, b) for a, b in zip(*outs))
+    with pytest.raises(ValueError, match="det_out"):
+        _sph.density_sum(pi, pj, dim, kernel.kind, kernel.norm, x, H, m, lid, *sums,
+                         det_out=np.empty(n - 1))

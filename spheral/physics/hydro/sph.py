@@ -376,10 +376,11 @@ class SPH(Physics):
         rho = self._buffer("density pairs", (n,))
         wsum = self._buffer("density wsum", (n,))
         ewsum = self._buffer("density etawsum", (n,))
+        det = self._buffer("density det", (n,))   # det H, for the node pass instead of H
         rigorous = self.density_update == "rigorous_sum"
         # scatter form: each neighbour's mass spread with its own h (_scatter_density)
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
-                         rho, wsum, ewsum, scatter=True, zero=True)
+                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det)
         none = self._buffer("none", (0,))
         generic = []
         for k, nl, s, ni in lay.segments():
@@ -397,13 +398,14 @@ class SPH(Physics):
                 _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
                                    nl.rho_max, rigorous, self.gradh,
                                    nl.mass_density.values if rigorous else none,
-                                   self.omega(nl).values if self.gradh else none)
+                                   self.omega(nl).values if self.gradh else none, det=det)
             else:
                 _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
                                    nl.rho_max, True, self.gradh, nl.mass_density.values,
                                    self.omega(nl).values if self.gradh else none, form,
                                    nl.specific_thermal_energy.values,
-                                   self.pressure(nl).values, self.sound_speed(nl).values)
+                                   self.pressure(nl).values, self.sound_speed(nl).values,
+                                   det=det)
         for nl in generic:
             self._eos_of(nl)
 
