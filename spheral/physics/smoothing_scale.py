@@ -43,7 +43,7 @@ Each evaluation is one compiled pair pass for the zeroth moment
 (``spheral._kernels._smoothing.smoothing_nodes``) that inverts the moment table, applies
 the update rule and the bounds and writes ``"new H"``, ``"mass zeroth moment"`` and
 ``"delta H"`` straight into the derivative fields; the flat moment buffer is kept between
-calls. :func:`ideal_h` is the same rule in numpy, the reference the tests hold the
+calls (with one node list the pair pass sums into the ``"mass zeroth moment"`` field itself). :func:`ideal_h` is the same rule in numpy, the reference the tests hold the
 compiled pass to.
 """
 
@@ -453,10 +453,19 @@ class SmoothingScale(Physics):
             return
         ideal = self.method == "ideal"
         lay = self._layout(db)
+        direct = None
         if ideal:
-            buf = self._moment_buffer
+            if lay.single:
+                f = self._moment.get(lay.lists[0].name)
+                if f is not None and f.node_list is lay.lists[0]:
+                    # one node list: the pair pass sums straight into the derivative field
+                    # (flat numbering = the field's rows), no buffer and no copy
+                    direct = f.overwrite()
+            buf = self._moment_buffer if direct is None else direct
             _, moment = zeroth_moment(db, self.kernel, lay.cm, out=buf, layout=lay)
-            self._moment_buffer = moment
+            if moment is not direct:
+                direct = None
+                self._moment_buffer = moment
         else:
             moment = None
         for k, nl, s, ni in lay.segments():
@@ -469,12 +478,17 @@ class SmoothingScale(Physics):
                     "(use it as the hydro's post-subpackage)") from None
             if ideal:
                 H_new = _flat_tensors(self._claim(self._newH[nl.name]))
-                moment_out = self._claim(self._moment[nl.name])
+                if direct is None:
+                    moment_out = self._claim(self._moment[nl.name])
+                else:
+                    moment_out = _no_rows((0,))      # the moments are the field already
             else:
                 H_new, moment_out = _no_rows((0, nl.dim * nl.dim)), _no_rows((0,))
             _node_pass(self.label(), nl, s, _flat_tensors(nl.H.values), _flat_tensors(grad),
                        moment, self._table, _flat_tensors(self._claim(self._dH[nl.name])),
                        H_new, moment_out, measure_change=False)
+            if direct is not None:
+                direct[ni:] = 0.0                    # ghost rows: the pair sums' leftovers
 
     def dt(self, db, state, derivs, t):
         return -1.0, f"{self.label()}: no time-step vote"
