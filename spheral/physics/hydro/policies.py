@@ -47,7 +47,9 @@ class _EOSPolicy(FieldUpdatePolicy):
         self._scratch = {}
 
     def _fused(self, form, rho, eps, target):
-        raise NotImplementedError
+        # the compiled check-then-write of the subclass: -1, the first bad index, or None
+        # (no compiled pass)
+        return None
 
     def update(self, key, state, derivs, multiplier, t, dt):
         f = state[key]
@@ -62,9 +64,11 @@ class _EOSPolicy(FieldUpdatePolicy):
             if (r.shape == target.shape and e.shape == target.shape
                     and r.flags.c_contiguous and e.flags.c_contiguous
                     and target.flags.c_contiguous):
-                if self._fused(form, r, e, target) >= 0:
-                    self._raise(key, f, eos, r, e)
-                return
+                bad = self._fused(form, r, e, target)
+                if bad is not None:
+                    if bad >= 0:
+                        self._raise(key, f, eos, r, e)
+                    return
         new = self._scratch.get(key)
         if new is None or new.shape != target.shape:
             new = self._scratch[key] = np.empty(target.shape)
@@ -273,6 +277,10 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
 
     ``update_as_increment`` (predictor stages) falls back to the plain increment
     :math:`\varepsilon \mathrel{+}= \Delta t\,\dot\varepsilon^0`.
+
+    The update is atomic: with one node list the compiled pair pass applies the increment
+    itself, checking every new value before it writes any; with several, every list is
+    checked before any is written. A non-finite result leaves all energies unchanged.
 
     Parameters
     ----------
