@@ -28,6 +28,7 @@ __all__ = [
     "EquationOfState",
     "GammaLawGas",
     "IsothermalGas",
+    "fused_form_of",
     "K_BOLTZMANN_CGS",
     "PROTON_MASS_CGS",
 ]
@@ -67,6 +68,24 @@ def _result(owner, method, out, *arrays):
             f"got {got}"
         )
     return (out, *arrays)
+
+
+def fused_form_of(eos):
+    """The compiled form of ``eos`` (:meth:`EquationOfState.fused_form`), for a physics
+    package that may evaluate it in its own node pass.
+
+    Parameters
+    ----------
+    eos : object
+        A node list's equation of state; it need not subclass :class:`EquationOfState`.
+
+    Returns
+    -------
+    tuple or None
+        ``eos.fused_form()``, or None when ``eos`` has no such method.
+    """
+    method = getattr(eos, "fused_form", None)
+    return None if method is None else method()
 
 
 def _flat_same(out, *arrays):

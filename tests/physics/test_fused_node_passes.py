@@ -470,3 +470,23 @@ def test_compatible_energy_policy_of_one_list_is_atomic():
     policy.update(key, state, derivs, 1e-3, 0.0, 1e-3)
     new = nl.specific_thermal_energy.values
     assert np.all(np.isfinite(new)) and not np.array_equal(new, eps0)
+
+
+class _DuckGas:
+    """An EOS that only has the two methods the hydro package calls (no base class)."""
+
+    def __init__(self, gamma):
+        self._gas = _PlainGas(gamma)
+
+    def pressure(self, rho, eps, out=None):
+        return self._gas.pressure(rho, eps, out=out)
+
+    def sound_speed(self, rho, eps, out=None):
+        return self._gas.sound_speed(rho, eps, out=out)
+
+
+def test_sph_with_a_duck_typed_eos_takes_the_generic_path_to_the_same_bits():
+    fused = _run(lambda: GammaLawGas(1.4))
+    duck = _run(lambda: _DuckGas(1.4))
+    for key in fused:
+        assert _bits_equal(fused[key], duck[key]), key

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..._kernels import _eos
 from ..._kernels import _policy_ops as _ops
+from ...eos import fused_form_of
 from ...errors import MissingDerivativeError, PolicyError
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import INCREMENT_PREFIX, KEY_SEPARATOR
@@ -58,7 +59,7 @@ class _EOSPolicy(FieldUpdatePolicy):
         eps = state[HFN.specific_thermal_energy + KEY_SEPARATOR + nl]
         target = f.values
         eos = _eos_of(key, f)
-        form = eos.fused_form()
+        form = fused_form_of(eos)
         if form is not None and target.ndim == 1:
             r, e = rho.values, eps.values
             if (r.shape == target.shape and e.shape == target.shape

@@ -29,6 +29,7 @@ post-subpackage.
 
 import numpy as np
 
+from ...eos import fused_form_of
 from ...errors import PhysicsError, ValidationError
 from ...field import Field, FieldList
 from ...field_names import HydroFieldNames as HFN
@@ -391,7 +392,7 @@ class SPH(Physics):
             if rigorous:
                 if nl.eos is None:
                     raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
-                form = nl.eos.fused_form()
+                form = fused_form_of(nl.eos)
                 if form is None:
                     generic.append(nl)
             if form is None:
