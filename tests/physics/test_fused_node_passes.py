@@ -33,6 +33,19 @@ def _bits_equal(a, b):
     return a.shape == b.shape and np.array_equal(a.view(np.uint64), b.view(np.uint64))
 
 
+def _numpy_eos(eos, rho, eps):
+    """Pressure and sound speed of the two gases written out in numpy (the reference)."""
+    with np.errstate(invalid="ignore"):
+        if isinstance(eos, GammaLawGas):
+            g = eos.gamma
+            P = np.clip((rho * eps) * (g - 1.0), eos.min_pressure, eos.max_pressure)
+            c = np.sqrt(np.maximum(eps, 0.0) * (g * (g - 1.0)))
+        else:
+            P = np.clip(rho * (eos.cs * eos.cs), eos.min_pressure, eos.max_pressure)
+            c = np.full(np.shape(rho), eos.cs)
+    return P, c
+
+
 def _edge_eps(n, rng):
     """Specific energies with NaN, +-inf, -0.0 and negative values among ordinary ones."""
     eps = rng.normal(loc=0.5, size=n)
@@ -74,6 +87,8 @@ def test_density_pass_eos_matches_the_eos_methods_bit_for_bit(eos, dim):
         ref_c = eos.sound_speed(rho, eps)
     assert _bits_equal(P, ref_P)
     assert _bits_equal(cs, ref_c)
+    np_P, np_c = _numpy_eos(eos, rho, eps)
+    assert _bits_equal(P, np_P) and _bits_equal(cs, np_c)
     if eos.min_pressure > -np.inf:
         assert np.any(P == eos.min_pressure) or np.any(P == eos.max_pressure)
 
@@ -166,6 +181,7 @@ def test_compatible_energy_applies_the_increment_of_one_list(dim):
     assert _sph.compatible_energy(*args, got_rate, zero=True, eps=eps, multiplier=mult) == -1
     assert _bits_equal(got_rate, rate)
     assert _bits_equal(eps, ref) and not np.array_equal(eps, eps0)
+    assert _bits_equal(eps, eps0 + mult * rate[:n_int])          # the numpy increment
     # a non-finite result anywhere: nothing written, the first bad node named
     pi = args[0]
     bad_pair = int(np.flatnonzero(pi == 7)[0])
@@ -212,6 +228,8 @@ def test_eos_policy_kernels_match_the_eos_and_keep_the_field_on_failure(eos):
     assert _eos.update_sound_speed(form, eps, c) == -1
     assert _bits_equal(P, eos.pressure(rho, eps))
     assert _bits_equal(c, eos.sound_speed(rho, eps))
+    np_P, np_c = _numpy_eos(eos, rho, eps)
+    assert _bits_equal(P, np_P) and _bits_equal(c, np_c)
     if eos.min_pressure > -np.inf:
         assert np.any(P == eos.min_pressure) and np.any(P == eos.max_pressure)
     keep_P, keep_c = P.copy(), c.copy()
