@@ -508,3 +508,39 @@ def test_sph_with_a_duck_typed_eos_takes_the_generic_path_to_the_same_bits():
     duck = _run(lambda: _DuckGas(1.4))
     for key in fused:
         assert _bits_equal(fused[key], duck[key]), key
+
+
+@pytest.mark.parametrize("make_eos", [lambda: GammaLawGas(1.4), lambda: _PlainGas(1.4),
+                                      lambda: IsothermalGas(1.2, max_pressure=1.5)],
+                         ids=["fused", "generic", "isothermal fused"])
+@pytest.mark.parametrize("policy", ["PressurePolicy", "SoundSpeedPolicy"])
+def test_eos_policies_fused_and_generic_agree_and_keep_the_field(make_eos, policy):
+    from spheral.physics.hydro import policies
+
+    nl = sph.FluidNodeList("gas", n=37, dim=1, eos=make_eos())
+    rng = np.random.default_rng(4)
+    nl.mass_density[:] = rng.uniform(0.5, 2.0, 37)
+    nl.specific_thermal_energy[:] = rng.normal(loc=1.0, size=37)
+    target = sph.Field("pressure" if policy == "PressurePolicy" else "sound speed", nl)
+    state = sph.State()
+    state.enroll(nl.mass_density)
+    state.enroll(nl.specific_thermal_energy)
+    state.enroll(target, getattr(policies, policy)())
+    state.update(sph.StateDerivatives(), 0.1, 0.0, 0.1)
+    rho, eps = nl.mass_density.values, nl.specific_thermal_energy.values
+    # the plugin gas has the gamma law's formulas: all agree with the numpy reference
+    ref = nl.eos if isinstance(nl.eos, IsothermalGas) else GammaLawGas(1.4)
+    want = _numpy_eos(ref, rho, eps)[0 if policy == "PressurePolicy" else 1]
+    assert _bits_equal(target.values, want)
+    good = target.values.copy()
+    nl.specific_thermal_energy[20] = np.nan
+    nl.mass_density[20] = np.inf
+    if isinstance(nl.eos, IsothermalGas) and policy == "SoundSpeedPolicy":
+        state.update(sph.StateDerivatives(), 0.1, 0.0, 0.1)     # c does not depend on them
+        assert _bits_equal(target.values, good)
+        return
+    if isinstance(nl.eos, IsothermalGas):
+        nl.mass_density[20] = np.nan
+    with pytest.raises(sph.NonFiniteError, match=r"node list 'gas'.*first indices \[20\]"):
+        state.update(sph.StateDerivatives(), 0.1, 0.0, 0.1)
+    assert _bits_equal(target.values, good)
