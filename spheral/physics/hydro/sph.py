@@ -575,7 +575,10 @@ class SPH(Physics):
         internal = np.zeros(n, dtype=bool)
         for k, nl, s, ni in lay.segments():
             internal[s:s + ni] = True
-        gk = np.flatnonzero(~internal[pj])            # the ghost pairs (pi is internal)
+        if lay.single:                                # the ghost pairs (pi is internal)
+            gk = np.flatnonzero(pj >= lay.lists[0].n_internal)
+        else:
+            gk = np.flatnonzero(~internal[pj])
         flags = np.zeros(pi.shape[0], dtype=np.int8)
         flags[gk] = 1
         flags.setflags(write=False)
