@@ -43,7 +43,7 @@ Each evaluation is one compiled pair pass for the zeroth moment
 (``spheral._kernels._smoothing.smoothing_nodes``) that inverts the moment table, applies
 the update rule and the bounds and writes ``"new H"``, ``"mass zeroth moment"`` and
 ``"delta H"`` straight into the derivative fields; the flat moment buffer is kept between
-calls. :func:`ideal_h` is the same rule in numpy, the reference the tests hold the
+calls (with one node list the pair pass sums into the ``"mass zeroth moment"`` field itself). :func:`ideal_h` is the same rule in numpy, the reference the tests hold the
 compiled pass to.
 """
 
@@ -301,16 +301,15 @@ def zeroth_moment(db, kernel, cm=None, out=None, layout=None):
     n = lay.n_total
     dim = db.dim
     if out is None or out.shape != (n,):
-        out = np.zeros(n)
-    else:
-        out.fill(0.0)
+        out = np.empty(n)
+    # the pair pass zeroes the moments itself (zero=True)
     _sph.zeroth_moment_sum(
         pi, pj, dim, kernel.kind, kernel.norm,
         np.ascontiguousarray(lay.gather(HFN.position)),
         np.ascontiguousarray(lay.gather(HFN.H)).reshape(n, dim * dim),
         np.ascontiguousarray(lay.gather(HFN.mass)),
         np.ascontiguousarray(lay.gather(HFN.mass_density)),
-        lay.list_id, out)
+        lay.list_id, out, zero=True)
     return lay, out
 
 
@@ -335,8 +334,10 @@ def _flat_tensors(values):
     return flat
 
 
-def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out):
-    """Run the compiled smoothing-scale node pass over one node list; returns max h change."""
+def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
+               measure_change=True):
+    """Run the compiled smoothing-scale node pass over one node list; returns max h change
+    (0 unless ``measure_change``)."""
     from .._kernels import _smoothing
 
     if moment is None:
@@ -347,7 +348,7 @@ def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out):
     bad, change = _smoothing.smoothing_nodes(start, nl.n_internal, nl.dim, H, grad, moment,
                                              tn, ts, slope, index, j0, shift, float(nl.n_per_h),
                                              float(nl.h_min), float(nl.h_max), dH, H_new,
-                                             moment_out)
+                                             moment_out, measure_change)
     if bad >= 0:
         tr = float(np.trace(H[bad].reshape(nl.dim, nl.dim)))
         psi = float(moment[start + bad]) if moment.shape[0] else float("nan")
@@ -452,10 +453,19 @@ class SmoothingScale(Physics):
             return
         ideal = self.method == "ideal"
         lay = self._layout(db)
+        direct = None
         if ideal:
-            buf = self._moment_buffer
+            if lay.single:
+                f = self._moment.get(lay.lists[0].name)
+                if f is not None and f.node_list is lay.lists[0]:
+                    # one node list: the pair pass sums straight into the derivative field
+                    # (flat numbering = the field's rows), no buffer and no copy
+                    direct = f.overwrite()
+            buf = self._moment_buffer if direct is None else direct
             _, moment = zeroth_moment(db, self.kernel, lay.cm, out=buf, layout=lay)
-            self._moment_buffer = moment
+            if moment is not direct:
+                direct = None
+                self._moment_buffer = moment
         else:
             moment = None
         for k, nl, s, ni in lay.segments():
@@ -468,12 +478,17 @@ class SmoothingScale(Physics):
                     "(use it as the hydro's post-subpackage)") from None
             if ideal:
                 H_new = _flat_tensors(self._claim(self._newH[nl.name]))
-                moment_out = self._claim(self._moment[nl.name])
+                if direct is None:
+                    moment_out = self._claim(self._moment[nl.name])
+                else:
+                    moment_out = _no_rows((0,))      # the moments are the field already
             else:
                 H_new, moment_out = _no_rows((0, nl.dim * nl.dim)), _no_rows((0,))
             _node_pass(self.label(), nl, s, _flat_tensors(nl.H.values), _flat_tensors(grad),
                        moment, self._table, _flat_tensors(self._claim(self._dH[nl.name])),
-                       H_new, moment_out)
+                       H_new, moment_out, measure_change=False)
+            if direct is not None:
+                direct[ni:] = 0.0                    # ghost rows: the pair sums' leftovers
 
     def dt(self, db, state, derivs, t):
         return -1.0, f"{self.label()}: no time-step vote"

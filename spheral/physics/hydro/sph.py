@@ -29,6 +29,7 @@ post-subpackage.
 
 import numpy as np
 
+from ...eos import fused_form_of
 from ...errors import PhysicsError, ValidationError
 from ...field import Field, FieldList
 from ...field_names import HydroFieldNames as HFN
@@ -341,10 +342,13 @@ class SPH(Physics):
         for nl in db.fluid_node_lists:
             if nl.eos is None:
                 raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
-            rho = nl.mass_density.values
-            eps = nl.specific_thermal_energy.values
-            nl.eos.pressure(rho, eps, out=self.pressure(nl).values)
-            nl.eos.sound_speed(rho, eps, out=self.sound_speed(nl).values)
+            self._eos_of(nl)
+
+    def _eos_of(self, nl):
+        rho = nl.mass_density.values
+        eps = nl.specific_thermal_energy.values
+        nl.eos.pressure(rho, eps, out=self.pressure(nl).values)
+        nl.eos.sound_speed(rho, eps, out=self.sound_speed(nl).values)
 
     # -- per-evaluation hooks ----------------------------------------------------------------------
     def initialize(self, t, dt, db, state, derivs):
@@ -369,22 +373,42 @@ class SPH(Physics):
         x = lay.gather(HFN.position)
         H = lay.gather(HFN.H).reshape(n, D * D)
         m = lay.gather(HFN.mass)
-        rho = self._buffer("density pairs", (n,), 0.0)
-        wsum = self._buffer("density wsum", (n,), 0.0)
-        ewsum = self._buffer("density etawsum", (n,), 0.0)
+        # accumulators: the pair pass zeroes them itself (zero=True)
+        rho = self._buffer("density pairs", (n,))
+        wsum = self._buffer("density wsum", (n,))
+        ewsum = self._buffer("density etawsum", (n,))
+        det = self._buffer("density det", (n,))   # det H, for the node pass instead of H
         rigorous = self.density_update == "rigorous_sum"
         # scatter form: each neighbour's mass spread with its own h (_scatter_density)
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
-                         rho, wsum, ewsum, scatter=True)
+                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det)
         none = self._buffer("none", (0,))
+        generic = []
         for k, nl, s, ni in lay.segments():
-            # rho = clip(pairs + m w(0) det H, rho_min, rho_max); Omega of the grad-h sums
-            _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
-                               nl.rho_max, rigorous, self.gradh,
-                               nl.mass_density.values if rigorous else none,
-                               self.omega(nl).values if self.gradh else none)
-        if rigorous:
-            self._update_eos(db)
+            # rho = clip(pairs + m w(0) det H, rho_min, rho_max); Omega of the grad-h sums;
+            # with the rigorous sum, P and c of the new rho where the EOS has a compiled form
+            # (one pass instead of two more over rho and eps)
+            form = None
+            if rigorous:
+                if nl.eos is None:
+                    raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
+                form = fused_form_of(nl.eos)
+                if form is None:
+                    generic.append(nl)
+            if form is None:
+                _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
+                                   nl.rho_max, rigorous, self.gradh,
+                                   nl.mass_density.values if rigorous else none,
+                                   self.omega(nl).values if self.gradh else none, det=det)
+            else:
+                _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
+                                   nl.rho_max, True, self.gradh, nl.mass_density.values,
+                                   self.omega(nl).values if self.gradh else none, form,
+                                   nl.specific_thermal_energy.values,
+                                   self.pressure(nl).values, self.sound_speed(nl).values,
+                                   det=det)
+        for nl in generic:
+            self._eos_of(nl)
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         from ..._kernels import _sph
@@ -427,7 +451,7 @@ class SPH(Physics):
         n_per_h = lists[0].n_per_h
         eta_crit = getattr(Q, "eta_crit_frac", 1.0) / n_per_h
         eta_fold = getattr(Q, "eta_fold_frac", 0.2) / n_per_h
-        WnPerh = float(self.kernel.w(1.0 / n_per_h))
+        WnPerh = self._w_at(1.0 / n_per_h)
 
         # the pair loop overwrites its outputs (zero=False); the node pass writes only
         # internal nodes of DrhoDt and DxDt (their ghost rows are zeroed)
@@ -517,15 +541,49 @@ class SPH(Physics):
                 flags.setflags(write=False)
                 self._scratch["no local pairs"] = flags
             return flags
-        flags = np.zeros(pi.shape[0], dtype=np.int8)
+        # The matching of image pairs depends only on the pairs and the ghost sets, which
+        # are those of the layout (a new connectivity map makes a new layout): it is done
+        # once per layout, and each evaluation checks only the separations of the
+        # candidate pairs at the current positions.
+        key = (lay, pi, pj)
+        walls = tuple(id(b) for b in self.boundaries)
+        cached = self._scratch.get("ghost pairs")
+        if (cached is None or cached[1] != walls
+                or any(a is not b for a, b in zip(cached[0], key))):
+            cached = self._scratch["ghost pairs"] = (key, walls) + self._image_pairs(lay, pi, pj)
+        base, cand = cached[2:]
+        if cand is None:
+            return base
+        k, i, g, c, g2 = cand
+        x = lay.gather(HFN.position)
+        d1 = np.einsum("ka,ka->k", x[i] - x[g], x[i] - x[g])
+        d2 = np.einsum("ka,ka->k", x[c] - x[g2], x[c] - x[g2])
+        ok = np.abs(d1 - d2) <= 1e-10 * np.maximum(d1, 1e-300)
+        flags = base.copy()
+        flags[k[ok]] = 0
+        return flags
+
+    def _image_pairs(self, lay, pi, pj):
+        """``(flags, candidates)`` of :meth:`_unpaired_ghost_pairs` for one layout.
+
+        ``flags`` (read-only int8 per pair) is 1 on every ghost pair; ``candidates`` is
+        ``(k, i, g, c, g')`` for the ghost pairs k = (i, g) whose image pair (c, g') is in
+        the pair list, or None. Every pass over all pairs but one (the ghost test of pj)
+        runs over the ghost pairs only.
+        """
         n = lay.n_total
         internal = np.zeros(n, dtype=bool)
         for k, nl, s, ni in lay.segments():
             internal[s:s + ni] = True
-        ghost_pair = ~internal[pj]
-        flags[ghost_pair] = 1
+        if lay.single:                                # the ghost pairs (pi is internal)
+            gk = np.flatnonzero(pj >= lay.lists[0].n_internal)
+        else:
+            gk = np.flatnonzero(~internal[pj])
+        flags = np.zeros(pi.shape[0], dtype=np.int8)
+        flags[gk] = 1
+        flags.setflags(write=False)
         if len(self.boundaries) > 62:   # boundary sets are bit masks of an int64
-            return flags
+            return flags, None
         # internal root and set of boundaries (bit mask) of every ghost, in flat numbering;
         # boundaries are applied in order, so a later one images earlier ghosts (ghosts of
         # ghosts at edges and corners)
@@ -539,10 +597,12 @@ class SPH(Physics):
                 cs = np.asarray(bnd.control_nodes(nl), dtype=np.int64) + s
                 root[gs] = root[cs]
                 walls[gs] = walls[cs] | (1 << bi)
-        k = np.flatnonzero(ghost_pair & (walls[pj] != 0))
+        gi, gj = pi[gk], pj[gk]
+        walled = walls[gj] != 0
+        k = gk[walled]
         if k.size == 0:
-            return flags
-        i, g = pi[k], pj[k]
+            return flags, None
+        i, g = gi[walled], gj[walled]
         # g' = the ghost of i through the same boundaries; the boundary sets get compact
         # ids so that (set, root) fits one int64 key
         gh = np.flatnonzero(walls != 0)
@@ -557,17 +617,12 @@ class SPH(Physics):
         g2 = gh[at]
         ok = (gkey[at] == want) & internal[c]
         k, i, g, c, g2 = k[ok], i[ok], g[ok], c[ok], g2[ok]
-        # the image pair (c, g') must be in the list (among the ghost pairs) with the same
-        # separation
-        pkey = np.sort(pi[ghost_pair] * n + pj[ghost_pair])
+        # the image pair (c, g') must be in the list (among the ghost pairs); the caller
+        # checks that it has the same separation
+        pkey = np.sort(gi * n + gj)
         q = c * n + g2
         ok = pkey[np.clip(np.searchsorted(pkey, q), 0, pkey.size - 1)] == q
-        x = lay.gather(HFN.position)
-        d1 = np.einsum("ka,ka->k", x[i] - x[g], x[i] - x[g])
-        d2 = np.einsum("ka,ka->k", x[c] - x[g2], x[c] - x[g2])
-        ok &= np.abs(d1 - d2) <= 1e-10 * np.maximum(d1, 1e-300)
-        flags[k[ok]] = 0
-        return flags
+        return flags, (k[ok], i[ok], g[ok], c[ok], g2[ok])
 
     def finalize_derivatives(self, t, dt, db, state, derivs):
         """Copy boundary values into the ghosts of the hydro acceleration and energy rate.
@@ -611,6 +666,14 @@ class SPH(Physics):
         cached = getattr(self, "_lay", None)
         if cached is None or cached[0] is not cm or cached[1] != sizes or cached[2].db is not db:
             self._lay = cached = (cm, sizes, Layout(db, cm))
+        return cached[2]
+
+    def _w_at(self, eta):
+        """``kernel.w(eta)`` as a float, kept for the last ``eta`` (the tensile correction's
+        W(1/n_per_h), the same every evaluation)."""
+        cached = self._scratch.get("w at")
+        if cached is None or cached[0] is not self.kernel or cached[1] != eta:
+            cached = self._scratch["w at"] = (self.kernel, eta, float(self.kernel.w(eta)))
         return cached[2]
 
     def _ones(self, n):
