@@ -39,7 +39,9 @@ _SPH_WRITES = (HFN.mass_density, HFN.pressure, HFN.sound_speed, HFN.omega_gradh)
 
 def _run(cls, steps, declared):
     db, hydro = _problem()
-    hydro.hook_writes = _SPH_WRITES if declared else None
+    assert hydro.hook_writes == _SPH_WRITES     # SPH declares its own
+    if not declared:
+        hydro.hook_writes = None
     integ = cls(db, [hydro], dt_max=2e-3)
     stages = []
     restore = integ.restore_state
@@ -94,7 +96,6 @@ def test_a_failed_step_restores_with_declared_writes():
     from spheral.integrators import SynchronousRK2
 
     db, hydro = _problem()
-    hydro.hook_writes = _SPH_WRITES
     integ = SynchronousRK2(db, [hydro], dt_max=2e-3)
     integ.step(1.0)
     nl = db.node_lists[0]
@@ -159,8 +160,9 @@ def test_restores_that_skip_overwritten_fields_give_the_same_steps(integrator_cl
     for name in ref:
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
     if skipped:
-        # the ideal-H replacement of the smoothing scale overwrites H
-        assert all(f"{HFN.H}|gas" in keys for keys in skipped)
+        # the ideal-H replacement of the smoothing scale overwrites H, the EOS policies
+        # pressure and sound speed
+        assert all({f"{HFN.H}|gas", f"{HFN.pressure}|gas"} <= keys for keys in skipped)
 
 
 def test_overwritten_keys_follow_the_policies():
@@ -173,7 +175,7 @@ def test_overwritten_keys_follow_the_policies():
     db, hydro = _problem()
     state = sph.State(db, [hydro] + hydro.post_subpackages())
     keys = state.overwritten_keys()
-    assert f"{HFN.H}|gas" in keys
+    assert {f"{HFN.H}|gas", f"{HFN.pressure}|gas", f"{HFN.sound_speed}|gas"} <= keys
     assert f"{HFN.position}|gas" not in keys and f"{HFN.velocity}|gas" not in keys
 
 
@@ -218,3 +220,18 @@ def test_a_policy_that_claims_to_overwrite_but_reads_changes_the_result():
         out.append(nl.mass.values.copy())
     np.testing.assert_array_equal(out[0], 1.0)   # restored, then one full update
     np.testing.assert_array_equal(out[1], 2.0)   # the half update's +1 was kept
+
+
+@pytest.mark.parametrize("density_update, gradh, expected", [
+    ("rigorous_sum", True, _SPH_WRITES),
+    ("rigorous_sum", False, (HFN.mass_density, HFN.pressure, HFN.sound_speed)),
+    ("integrate", True, (HFN.omega_gradh,)),
+    ("sum", False, ()),
+])
+def test_sph_declares_what_its_initialize_writes(density_update, gradh, expected):
+    from spheral.physics.hydro import SPH
+
+    db, _ = _problem()
+    hydro = SPH(db, sph.kernels.CubicSpline(1), density_update=density_update, gradh=gradh)
+    assert hydro.hook_writes == expected
+    assert hydro.requires_reinitialize_ghosts == bool(expected)

@@ -42,6 +42,7 @@ class _EOSPolicy(FieldUpdatePolicy):
 
     _method = None
     _checks_finite = True
+    overwrites = True   # every internal value from rho and eps; the old one is never read
 
     def __init__(self):
         super().__init__(depends_on=(HFN.mass_density, HFN.specific_thermal_energy))

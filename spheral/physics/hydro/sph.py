@@ -193,6 +193,14 @@ class SPH(Physics):
         self._pre_subpackages.append(Q)
         self._post_subpackages.append(self.smoothing_scale)
         self.requires_reinitialize_ghosts = density_update == "rigorous_sum" or self.gradh
+        # what initialize writes (the density sum and its equation of state, the grad-h
+        # Omega): the integrators' restore points after the first evaluation copy only these
+        writes = []
+        if density_update == "rigorous_sum":
+            writes += [HFN.mass_density, HFN.pressure, HFN.sound_speed]
+        if self.gradh:
+            writes.append(HFN.omega_gradh)
+        self.hook_writes = tuple(writes)
         self._fields = {}
         self._pairs = PairAccelerations(kernel.dim)
         self._votes = None
