@@ -264,23 +264,7 @@ class StateBase(Registry):
             raise ValidationError(
                 f"{type(self).__name__}.copy_state_from takes a {type(self).__name__}, "
                 f"got {type(source).__name__}")
-        previous = self._owned
-        self._copy_storage_from(source)
-        self.__dict__.update(source.__dict__)
-        self._node_lists = dict(source._node_lists)
-        source._copy_extra_into(self)
-        owned = {}
-        for key, v in list(self._storage.items()):
-            mine = previous.get(key)
-            if mine is None or mine is v or not _refill(mine, v):
-                mine = _clone_entry(v)
-            self._replace(key, mine)
-            if mine is not v:
-                owned[key] = mine
-        self._owned = owned
-        if self.mesh is not None:
-            self.mesh = _clone_entry(self.mesh)
-        return self
+        return self._snapshot_of(source, None, ())
 
     def copy_changes_from(self, source, base, names):
         """Become a snapshot of ``source`` that shares ``base``'s copies of unchanged fields.
@@ -320,16 +304,21 @@ class StateBase(Registry):
                 raise ValidationError(
                     f"{type(self).__name__}.copy_changes_from takes a {type(self).__name__} "
                     f"{what}, got {type(other).__name__}")
-        names = frozenset(names)
+        return self._snapshot_of(source, base, frozenset(names))
+
+    def _snapshot_of(self, source, base, names):
+        # copy_state_from (base None) and copy_changes_from: become a snapshot of source,
+        # refilling owned entries in place; with a base, Fields not named in names are
+        # base's entries
         previous = self._owned
         self._copy_storage_from(source)
         self.__dict__.update(source.__dict__)
         self._node_lists = dict(source._node_lists)
         source._copy_extra_into(self)
-        theirs = base._storage
+        theirs = base._storage if base is not None else None
         owned = {}
         for key, v in list(self._storage.items()):
-            if isinstance(v, Field) and v.name not in names:
+            if theirs is not None and isinstance(v, Field) and v.name not in names:
                 b = theirs.get(key)
                 if (isinstance(b, Field) and b is not v and b.node_list is v.node_list
                         and b.all_values.shape == v.all_values.shape):

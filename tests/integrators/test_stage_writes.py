@@ -8,30 +8,11 @@ import pytest
 import spheral as sph
 from spheral.field_names import HydroFieldNames as HFN
 
+from _sph_line import sph_line
+
 
 def _problem():
-    from spheral.boundaries import ReflectingBoundary
-    from spheral.physics.hydro import SPH
-
-    W = sph.kernels.CubicSpline(1)
-    n = 40
-    dx = 1.0 / n
-    rng = np.random.default_rng(5)
-    nl = sph.FluidNodeList("gas", n=n, dim=1, eos=sph.GammaLawGas(1.4), n_per_h=1.5,
-                           kernel_extent=W.kernel_extent)
-    nl.position.values[:, 0] = (np.arange(n) + 0.5 + rng.uniform(-0.1, 0.1, n)) * dx
-    nl.velocity.values[:, 0] = rng.normal(scale=0.2, size=n)
-    nl.mass[:] = dx
-    nl.mass_density[:] = 1.0
-    nl.specific_thermal_energy[:] = rng.uniform(1.0, 2.0, n)
-    nl.H.values[...] = 1.0 / (1.5 * dx)
-    db = sph.DataBase([nl])
-    hydro = SPH(db, W)
-    hydro.append_boundary(ReflectingBoundary(point=(0.0,), normal=(1.0,)))
-    hydro.append_boundary(ReflectingBoundary(point=(1.0,), normal=(-1.0,)))
-    for p in hydro.pre_subpackages() + [hydro] + hydro.post_subpackages():
-        p.initialize_problem_startup(db)
-    return db, hydro
+    return sph_line(5)
 
 
 _SPH_WRITES = (HFN.mass_density, HFN.pressure, HFN.sound_speed, HFN.omega_gradh)

@@ -461,21 +461,9 @@ def test_density_pass_hands_det_h_to_the_node_pass(dim):
 def test_compatible_energy_policy_of_one_list_is_atomic():
     """One node list: the increment is applied by the pair pass; a non-finite result is an
     error naming the node list, and the energies are left as they were."""
-    from test_pair_loop import _sph_with_ghosts
-    from spheral.physics.hydro._layout import refresh_ghosts
+    from test_pair_loop import evaluated_energy_policy
 
-    db, hydro = _sph_with_ghosts(False, "rigorous_sum", False)
-    packages = hydro.pre_subpackages() + [hydro] + hydro.post_subpackages()
-    state = sph.State(db, packages)
-    derivs = sph.StateDerivatives(db, packages)
-    for p in packages:
-        p.initialize(0.0, 1e-3, db, state, derivs)
-    refresh_ghosts(db, hydro.boundaries, state.all_fields())
-    derivs.zero()
-    for p in packages:
-        p.evaluate_derivatives(0.0, 1e-3, db, state, derivs)
-        p.finalize_derivatives(0.0, 1e-3, db, state, derivs)
-    (key, policy), = [(k, p) for k, p in state.update_order() if k.startswith("specific thermal")]
+    db, state, derivs, key, policy = evaluated_energy_policy(two_lists=False)
     nl = db.node_lists[0]
     eps0 = nl.specific_thermal_energy.values.copy()
     pairs = derivs["pair-wise accelerations"]

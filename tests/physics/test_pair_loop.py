@@ -435,12 +435,13 @@ def test_eos_policy_refuses_non_finite_values_and_keeps_the_field(policy):
     np.testing.assert_array_equal(target.values, good)
 
 
-def test_compatible_energy_update_is_atomic_over_node_lists():
-    """A non-finite energy on the second node list leaves both lists' energies unchanged."""
+def evaluated_energy_policy(two_lists):
+    """One derivative evaluation of ``_sph_with_ghosts(two_lists, "rigorous_sum", False)``:
+    ``(db, state, derivs, key, policy)`` with the compatible-energy policy and its key."""
     import spheral as sph
     from spheral.physics.hydro._layout import refresh_ghosts
 
-    db, hydro = _sph_with_ghosts(True, "rigorous_sum", False)
+    db, hydro = _sph_with_ghosts(two_lists, "rigorous_sum", False)
     packages = hydro.pre_subpackages() + [hydro] + hydro.post_subpackages()
     state = sph.State(db, packages)
     derivs = sph.StateDerivatives(db, packages)
@@ -452,6 +453,14 @@ def test_compatible_energy_update_is_atomic_over_node_lists():
         p.evaluate_derivatives(0.0, 1e-3, db, state, derivs)
         p.finalize_derivatives(0.0, 1e-3, db, state, derivs)
     (key, policy), = [(k, p) for k, p in state.update_order() if k.startswith("specific thermal")]
+    return db, state, derivs, key, policy
+
+
+def test_compatible_energy_update_is_atomic_over_node_lists():
+    """A non-finite energy on the second node list leaves both lists' energies unchanged."""
+    import spheral as sph
+
+    db, state, derivs, key, policy = evaluated_energy_policy(two_lists=True)
     eps = [nl.specific_thermal_energy.values.copy() for nl in db.node_lists]
     pairs = derivs["pair-wise accelerations"]
     second = db.node_lists[0].num_nodes
