@@ -22,8 +22,11 @@ reports, on that pair list:
   around them);
 * SynchronousRK2 steps: time per step per node, split into phases -- neighbour search,
   the four pair passes (density, hydro, the ideal-H zeroth moment of the smoothing scale
-  with ``--h-update ideal``, and the compatible-energy pass of the state update), the
-  per-node passes (density finish, hydro finish and the smoothing-scale node pass), the
+  with ``--h-update ideal``, and the compatible-energy pass of the state update; the
+  pair passes zero their own accumulators, and with one fluid node list the energy pass
+  also applies the energy increment, which the line "counting the energy pass as
+  outside" moves back out), the per-node passes (density finish with the equation of
+  state, hydro finish and the smoothing-scale node pass), the
   zeroing of the derivatives, the rest of the
   derivative evaluation (Python around the passes, EOS), the rest of the State update
   (the policy loop), the snapshots (copies, refills and restores of the state) and everything
