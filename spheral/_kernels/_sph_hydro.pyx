@@ -23,14 +23,15 @@
 # correction tensor M, a sum of multiples of r (x) r, is symmetric: only its upper
 # triangle is summed over the pairs and it is mirrored once per node at the end.
 
-from libc.math cimport fabs, pow, exp, fmin, fmax, HUGE_VAL
+from libc.math cimport fabs, pow, exp, fmin, fmax, sqrt, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
-    _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
+    _limiter_van_leer, _sgn, _sgn_nb, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
+from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch, prefetch_w
 
 
 # -- feature tags of the hydrodynamics loop: _Lean leaves out the Balsara switch, the
@@ -511,6 +512,432 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
                         out[b * D + a] = out[a * D + b]
 
 
+# -- the isotropic lean loop: SPH's common case (H a multiple of the identity, no Balsara
+#    switch, limiter, tensile correction or XSPH) in 3D (written for any D; 1D and 2D
+#    take the general loop, see sph_pairs)
+#
+# The stages and sums are those of the general loop's isotropic path; what differs is
+# where the data live. In the general loop a pair gathers node j from eight input
+# arrays (one cache line each) and adds into seven output arrays (ten lines in 3D);
+# here
+#
+#   * a node pass packs each node's inputs into a 128-byte input record (with the
+#     isotropic check of H in the same pass over H, and det H h^2, the factor of every
+#     gradient, precomputed), so a pair reads node j from two adjacent lines;
+#   * node j's additions go to a packed output record per node (three lines in 3D,
+#     contiguous, so the compiler packs them into two-wide operations); node i's run
+#     sums are flushed into its record; the records are copied into the output arrays
+#     once at the end (M from its upper triangle, mirrored, as the general loop does);
+#   * stage 1 asks for node j's output record (used in stage 4, a block later) and for
+#     the input record of the pair _AHEAD on: the nodes of the pairs are scattered, more
+#     so along a Morton curve, and the hardware prefetchers cannot guess them;
+#   * the records live in one block kept between calls (see _scratch_take), on huge
+#     pages where the system allows it (fewer TLB misses on the scattered reads).
+#
+# The sums are the general loop's with the tensors' terms grouped as (m c v_a) r_b
+# instead of m c (v_a r_b): the same to round-off.
+
+cdef enum:
+    _SIN = 16                   # doubles per input record
+    _AHEAD = 16                 # pairs ahead for the input records' prefetch
+
+
+# input record of node k at IN + k * _SIN (64-byte aligned): x (D), h = H[0, 0], v (D),
+# m, cs, rho, P / (Omega rho^2), 1 / rho, det H, the node list id, det H h^2
+cdef inline int _in_h(int D) noexcept nogil:
+    return D
+
+cdef inline int _in_v(int D) noexcept nogil:
+    return D + 1
+
+cdef inline int _in_m(int D) noexcept nogil:
+    return 2 * D + 1
+
+cdef inline int _in_cs(int D) noexcept nogil:
+    return 2 * D + 2
+
+cdef inline int _in_rho(int D) noexcept nogil:
+    return 2 * D + 3
+
+cdef inline int _in_prho(int D) noexcept nogil:
+    return 2 * D + 4
+
+cdef inline int _in_rinv(int D) noexcept nogil:
+    return 2 * D + 5
+
+cdef inline int _in_det(int D) noexcept nogil:
+    return 2 * D + 6
+
+cdef inline int _in_lid(int D) noexcept nogil:
+    return 2 * D + 7
+
+cdef inline int _in_dh2(int D) noexcept nogil:
+    return 2 * D + 8
+
+
+# output record of node k at OUT + k * _out_stride(D): dv/dt (D), deps/dt, DvDx (D*D),
+# the upper triangle of M (D(D+1)/2, row by row), the kernel sum, the neighbour count,
+# max q, the summed density; padded to whole cache lines (3D: 24 doubles, 2D: 16)
+cdef inline int _out_dv(int D) noexcept nogil:
+    return D + 1
+
+cdef inline int _out_m(int D) noexcept nogil:
+    return D + 1 + D * D
+
+cdef inline int _out_w(int D) noexcept nogil:
+    return D + 1 + D * D + (D * (D + 1)) // 2
+
+cdef inline int _out_stride(int D) noexcept nogil:
+    return ((_out_w(D) + 4 + 7) // 8) * 8
+
+
+cdef Py_ssize_t _iso_prep(const Dim* tag, Py_ssize_t n, const double* omega, double* IN,
+                          _Hydro* A, Py_ssize_t n_positive, bint* nonpositive) noexcept nogil:
+    """The input records of all nodes, while every H is a multiple of the identity;
+    ``nonpositive`` set if a node below ``n_positive`` has a density that is not > 0.
+
+    Returns n if every H is isotropic (the records are complete), else the number of
+    nodes filled before the first that is not (the caller takes the general path)."""
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef Py_ssize_t i
+    cdef int a, b
+    cdef double ri, h0, dt
+    cdef double* R
+    cdef const double* Hk
+    cdef bint off, bad = False
+    for i in range(n):
+        Hk = &A.H[i * D * D]
+        h0 = Hk[0]
+        off = False
+        for a in range(D):
+            for b in range(D):
+                if a == b:
+                    off = off | (Hk[a * D + a] != h0)
+                else:
+                    off = off | (Hk[a * D + b] != 0.0)
+        if off:
+            return i
+        R = &IN[i * _SIN]
+        ri = 1.0 / A.rho[i]
+        dt = _det(Hk, D)
+        for a in range(D):
+            R[a] = A.x[i * D + a]
+            R[_in_v(D) + a] = A.v[i * D + a]
+        R[_in_h(D)] = h0
+        R[_in_m(D)] = A.m[i]
+        R[_in_cs(D)] = A.cs[i]
+        R[_in_rho(D)] = A.rho[i]
+        R[_in_prho(D)] = (1.0 / omega[i]) * A.P[i] * (ri * ri)
+        R[_in_rinv(D)] = ri
+        R[_in_det(D)] = dt
+        R[_in_lid(D)] = <double> A.lid[i]
+        R[_in_dh2(D)] = dt * (h0 * h0)
+        bad = bad | ((i < n_positive) & (not A.rho[i] > 0.0))
+    nonpositive[0] = bad
+    return n
+
+
+cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) noexcept nogil:
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef int S = _out_stride(D), OE = D, ODV = _out_dv(D), OM = _out_m(D), OW = _out_w(D)
+    cdef double* Oj
+    cdef int IH = _in_h(D), IV = _in_v(D), IM = _in_m(D), ICS = _in_cs(D)
+    cdef int IRHO = _in_rho(D), IPR = _in_prho(D), IRI = _in_rinv(D), IDET = _in_det(D)
+    cdef int ILID = _in_lid(D), IDH2 = _in_dh2(D)
+    cdef Py_ssize_t k0 = 0, nb, p, k
+    cdef int64_t i, j, cur = -1
+    cdef int a, b, t
+    # per block, pair p: stage 1 (geometry), stage 2 (kernel, reciprocals), stage 3
+    # (per-pair scalars) fill these; stage 4 adds them into the nodes
+    cdef double br[3 * _BLOCK]          # r_ij
+    cdef double bv[3 * _BLOCK]          # v_ij
+    cdef double be[2 * _BLOCK]          # |eta_i|, |eta_j| at 2p, 2p + 1
+    cdef double bw[2 * _BLOCK]          # w(eta_i), w(eta_j)
+    cdef double bdw[2 * _BLOCK]         # w'(eta_i), w'(eta_j)
+    cdef double binv[2 * _BLOCK]        # 1/|eta| (0 at eta = 0)
+    cdef double bmu[2 * _BLOCK]         # 1/(|eta|^2 + eps2)
+    cdef double bc[2 * _BLOCK]          # grad W_i = c_i r, grad W_j = c_j r
+    cdef double bA[2 * _BLOCK]          # P~ + Pi/2 of node i, node j
+    cdef double bq[2 * _BLOCK]          # rho Pi of node i, node j (max viscous pressure)
+    # node i of the current run in stage 4: its sums (M: the upper triangle)
+    cdef double mi = 0.0, lidi = 0.0
+    cdef double sV[3]
+    cdef double sDV[9]
+    cdef double sM[9]
+    cdef double sE = 0.0, sW = 0.0, sN = 0.0, sR = 0.0, sQ = -HUGE_VAL
+    cdef double ui[3]
+    cdef double uj[3]
+    cdef double dlt[3]
+    cdef double e, e2, s, s2, fij, mui, muj, qi, qj, mj, ci, cj, Ai, Aj, g, vr
+    cdef const double* r
+    cdef const double* vij
+    cdef const double* Ri
+    cdef const double* Rj
+    cdef double* out
+    cdef const int64_t* PI = A.pi
+    cdef const int64_t* PJ = A.pj
+    cdef double eps2 = A.eps2
+    cdef bint do_M = A.do_M, do_rho = A.do_rho, compatible = A.compatible
+    cdef bint linear = A.linear, quadratic = A.quadratic
+    cdef double Cl = A.Cl, Cq = A.Cq
+    cdef double* pacc = A.pacc
+    cdef double* DvDt = A.DvDt
+    cdef double* DepsDt = A.DepsDt
+    cdef double* DvDx = A.DvDx
+    cdef double* Mc = A.Mc
+    cdef double* wsum = A.wsum
+    cdef double* nneigh = A.nneigh
+    cdef double* max_q = A.max_q
+    cdef double* rho_sum = A.rho_sum
+    cdef int kind = A.kind
+    cdef double norm = A.norm
+    cdef Py_ssize_t npairs = A.npairs
+    for k in range(A.n * S):
+        OUT[k] = 0.0
+    for a in range(3):
+        sV[a] = 0.0
+    for a in range(9):
+        sDV[a] = 0.0
+        sM[a] = 0.0
+    while k0 < npairs:
+        nb = npairs - k0
+        if nb > _BLOCK:
+            nb = _BLOCK
+        # stage 1: r_ij, v_ij, |eta| = h |r| for both nodes. Node j's output record is
+        # asked for here, to be in cache when stage 4 adds into it, and the input record
+        # of the pair _AHEAD on (the pairs' nodes are scattered: the hardware cannot
+        # guess them)
+        for p in range(nb):
+            k = k0 + p + _AHEAD
+            k = k if k < npairs else npairs - 1
+            Rj = &IN[PJ[k] * _SIN]
+            prefetch(Rj)
+            prefetch(&Rj[8])
+            Ri = &IN[PI[k0 + p] * _SIN]
+            Rj = &IN[PJ[k0 + p] * _SIN]
+            Oj = &OUT[PJ[k0 + p] * S]
+            for a in range(0, S, 8):
+                prefetch_w(&Oj[a])
+            for a in range(D):
+                br[3 * p + a] = Ri[a] - Rj[a]
+                bv[3 * p + a] = Ri[IV + a] - Rj[IV + a]
+            e = _norm(&br[3 * p], D)
+            be[2 * p] = Ri[IH] * e
+            be[2 * p + 1] = Rj[IH] * e
+
+        # stage 2: kernel and reciprocals, branch-free over the block (as the general loop)
+        kernel_eval_block(kind, norm, 2 * nb, be, bw, bdw)
+        for p in range(2 * nb):
+            e = be[p]
+            e2 = <double> (e > 0.0)
+            s = e + (1.0 - e2)
+            s2 = e * e + eps2
+            fij = 1.0 / (s * s2)
+            binv[p] = e2 * (s2 * fij)
+            bmu[p] = s * fij
+
+        # stage 3: the gradient factors, the viscosity and P~ + Pi/2 of both nodes
+        for p in range(nb):
+            Ri = &IN[PI[k0 + p] * _SIN]
+            Rj = &IN[PJ[k0 + p] * _SIN]
+            r = &br[3 * p]
+            vij = &bv[3 * p]
+            bc[2 * p] = bdw[2 * p] * binv[2 * p] * Ri[IDH2]
+            bc[2 * p + 1] = bdw[2 * p + 1] * binv[2 * p + 1] * Rj[IDH2]
+            vr = 0.0
+            for a in range(D):
+                vr = vr + vij[a] * r[a]
+            mui = vr * Ri[IH] * bmu[2 * p]
+            muj = vr * Rj[IH] * bmu[2 * p + 1]
+            qi = _q_term(mui, Ri[ICS], Cl, Cq, linear, quadratic)
+            qj = _q_term(muj, Rj[ICS], Cl, Cq, linear, quadratic)
+            bq[2 * p] = Ri[IRHO] * qi
+            bq[2 * p + 1] = Rj[IRHO] * qj
+            bA[2 * p] = Ri[IPR] + 0.5 * qi * Ri[IRI]
+            bA[2 * p + 1] = Rj[IPR] + 0.5 * qj * Rj[IRI]
+
+        # stage 4: add each pair into its two nodes; node i's sums stay local over a run
+        for p in range(nb):
+            k = k0 + p
+            i = PI[k]
+            j = PJ[k]
+            if i != cur:
+                if cur >= 0:
+                    _iso_flush(tag, &OUT[cur * S], sV, sE, sDV, sM, sR, sW, sN, sQ, do_M, do_rho)
+                cur = i
+                Ri = &IN[i * _SIN]
+                mi = Ri[IM]
+                lidi = Ri[ILID]
+                for a in range(D):
+                    sV[a] = 0.0
+                for a in range(D * D):
+                    sDV[a] = 0.0
+                    sM[a] = 0.0
+                sE = 0.0
+                sW = 0.0
+                sN = 0.0
+                sR = 0.0
+                sQ = -HUGE_VAL
+            Rj = &IN[j * _SIN]
+            Oj = &OUT[j * S]
+            mj = Rj[IM]
+            r = &br[3 * p]
+            vij = &bv[3 * p]
+            ci = bc[2 * p]
+            cj = bc[2 * p + 1]
+            Ai = bA[2 * p]
+            Aj = bA[2 * p + 1]
+
+            # neighbour statistics (ideal H), the density sum, the largest viscous pressure
+            sW += bw[2 * p]
+            Oj[OW] += bw[2 * p + 1]
+            sN += 1.0
+            Oj[OW + 1] += 1.0
+            if do_rho and lidi == Rj[ILID]:
+                sR += mj * bw[2 * p] * IN[i * _SIN + IDET]
+                Oj[OW + 3] += mi * bw[2 * p + 1] * Rj[IDET]
+            sQ = _max(bq[2 * p], sQ)
+            Oj[OW + 2] = _max(bq[2 * p + 1], Oj[OW + 2])
+
+            # grad W_i = c_i r, grad W_j = c_j r: the tensors are multiples of v_ij (x) r
+            # and r (x) r
+            g = Ai * ci + Aj * cj
+            vr = 0.0
+            for a in range(D):
+                dlt[a] = g * r[a]
+                sV[a] -= mj * dlt[a]
+                Oj[a] += mi * dlt[a]
+                vr = vr + vij[a] * r[a]
+            if compatible:
+                for a in range(D):
+                    pacc[k * D + a] = -mj * dlt[a]
+            sE += mj * Ai * ci * vr
+            Oj[OE] += mi * Aj * cj * vr
+            # the tensors -m c v_ij (x) r and -m c r (x) r as (m c v_a) r_b, (m c r_a) r_b
+            ci = mj * ci
+            cj = mi * cj
+            for a in range(D):
+                ui[a] = ci * vij[a]
+                uj[a] = cj * vij[a]
+            for a in range(D):
+                for b in range(D):
+                    sDV[a * D + b] -= ui[a] * r[b]
+            for a in range(D):
+                for b in range(D):
+                    Oj[ODV + a * D + b] -= uj[a] * r[b]
+            if do_M:
+                # r (x) r is symmetric: the upper triangle only (r_a r_b == r_b r_a, so
+                # the mirrored sums are symmetric), packed
+                for a in range(D):
+                    ui[a] = ci * r[a]
+                    uj[a] = cj * r[a]
+                t = 0
+                for a in range(D):
+                    for b in range(a, D):
+                        sM[t] -= ui[a] * r[b]
+                        t = t + 1
+                t = 0
+                for a in range(D):
+                    for b in range(a, D):
+                        Oj[OM + t] -= uj[a] * r[b]
+                        t = t + 1
+        k0 += nb
+    if cur >= 0:
+        _iso_flush(tag, &OUT[cur * S], sV, sE, sDV, sM, sR, sW, sN, sQ, do_M, do_rho)
+    _iso_copy_out(tag, A, OUT)
+
+
+cdef inline void _iso_flush(const Dim* tag, double* O, const double* sV, double sE,
+                            const double* sDV, const double* sM, double sR, double sW,
+                            double sN, double sQ, bint do_M, bint do_rho) noexcept nogil:
+    """Add node i's run sums into its output record ``O``."""
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef int NM = (D * (D + 1)) // 2, OM = _out_m(D), OW = _out_w(D), ODV = _out_dv(D)
+    cdef int a
+    for a in range(D):
+        O[a] += sV[a]
+    O[D] += sE
+    for a in range(D * D):
+        O[ODV + a] += sDV[a]
+    if do_M:
+        for a in range(NM):
+            O[OM + a] += sM[a]
+    if do_rho:
+        O[OW + 3] += sR
+    O[OW] += sW
+    O[OW + 1] += sN
+    if sQ > O[OW + 2]:
+        O[OW + 2] = sQ
+
+
+cdef void _iso_copy_out(const Dim* tag, _Hydro* A, const double* OUT) noexcept nogil:
+    """The output records into the output arrays (M unpacked and mirrored)."""
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef int S = _out_stride(D), OW = _out_w(D), OM = _out_m(D), ODV = _out_dv(D)
+    cdef Py_ssize_t k
+    cdef int a, b, t
+    cdef const double* O
+    cdef double* Mk
+    for k in range(A.n):
+        O = &OUT[k * S]
+        for a in range(D):
+            A.DvDt[k * D + a] = O[a]
+        A.DepsDt[k] = O[D]
+        for a in range(D * D):
+            A.DvDx[k * D * D + a] = O[ODV + a]
+        A.wsum[k] = O[OW]
+        A.nneigh[k] = O[OW + 1]
+        A.max_q[k] = O[OW + 2]
+    if A.do_M:
+        for k in range(A.n):
+            O = &OUT[k * S]
+            Mk = &A.Mc[k * D * D]
+            t = 0
+            for a in range(D):
+                for b in range(a, D):
+                    Mk[a * D + b] = O[OM + t]
+                    Mk[b * D + a] = O[OM + t]
+                    t = t + 1
+    if A.do_rho:
+        for k in range(A.n):
+            A.rho_sum[k] = OUT[k * S + OW + 3]
+
+
+# -- scratch kept between calls: the node records of a large problem are tens of MB, and
+#    a fresh allocation of that size is new memory from the system on every call (a page
+#    fault on every first touch). The block is taken and given back with the GIL held,
+#    so concurrent calls never share it (a second caller allocates its own).
+cdef char* _scratch = NULL
+cdef size_t _scratch_size = 0
+
+
+cdef char* _scratch_take(size_t need, size_t* size):
+    """A block of at least ``need`` bytes (its size in ``size``): the kept one if large
+    enough, else a new one; NULL if the allocation fails."""
+    global _scratch, _scratch_size
+    cdef char* buf = _scratch
+    size[0] = _scratch_size
+    _scratch = NULL
+    _scratch_size = 0
+    if buf == NULL or size[0] < need:
+        free(buf)
+        buf = <char*> malloc(need)
+        size[0] = need if buf != NULL else 0
+        if buf != NULL:
+            hint_huge_pages(buf, need)
+    return buf
+
+
+cdef void _scratch_give(char* buf, size_t size):
+    """Keep ``buf`` for the next call (or free it if another block is kept already)."""
+    global _scratch, _scratch_size
+    if _scratch == NULL:
+        _scratch = buf
+        _scratch_size = size
+    else:
+        free(buf)
+
+
 def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
               const double[:, ::1] x, const double[:, ::1] v, const double[:, ::1] H,
               const double[::1] m, const double[::1] rho, const double[::1] P,
@@ -543,6 +970,10 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     cdef Py_ssize_t DD = dim * dim
     cdef _Hydro A
     cdef double* prep = NULL
+    cdef char* scratch = NULL
+    cdef size_t size = 0
+    cdef double* IN = NULL
+    cdef double* OUT = NULL
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.sph_pairs: dim must be 1, 2 or 3, got {dim}")
     _check_rows("pj", pj.shape[0], npairs)
@@ -571,9 +1002,6 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
         raise ValueError(f"_sph.sph_pairs: n_positive must be in [0, {n}], got {n_positive}")
     if n == 0:
         return -1
-    prep = <double*> malloc(3 * n * sizeof(double))
-    if prep == NULL:
-        raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
     A.n = n
     A.npairs = npairs
     A.pi = &pi[0] if npairs else NULL
@@ -618,51 +1046,82 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     A.xsph_w = &xsph_w[0] if xsph else NULL
     A.pacc = &pacc[0, 0] if compatible and npairs else NULL
     cdef bint full = balsara or limiter or A.tensile or xsph
-    cdef bint iso
+    cdef bint iso = False, nonpositive = False, nomem = False
     cdef Py_ssize_t bad = -1
+    # the isotropic lean loop (3D) needs the node records; the general loop the per-node
+    # constants ``prep``. (In 2D the record loop measures 0-7% slower than the general
+    # one: with 10 neighbours per node instead of 28, the record passes cost more per
+    # pair than the packed reads save.)
+    cdef bint try_iso = dim == 3 and not full
+    if try_iso:
+        scratch = _scratch_take((_SIN + _out_stride(dim)) * n * sizeof(double) + 64, &size)
+        if scratch == NULL:
+            raise MemoryError(f"_sph.sph_pairs: cannot allocate the records of {n} nodes")
+        IN = <double*> (scratch + (64 - (<size_t> scratch) % 64))
+        OUT = IN + _SIN * n
+    else:
+        prep = <double*> malloc(3 * n * sizeof(double))
+        if prep == NULL:
+            raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
+    A.prep = prep
     with nogil:
-        iso = _isotropic(dim, n, A.H)
-        if dim == 1:
-            bad = _prep_pass(<_D1*> NULL, n, &omega[0], prep, &A, n_positive)
-            if bad >= 0:
-                pass
-            elif full:
-                if iso:
-                    _hydro_loop(<_D1*> NULL, <_Full*> NULL, <_Iso*> NULL, &A)
-                else:
-                    _hydro_loop(<_D1*> NULL, <_Full*> NULL, <_Tensor*> NULL, &A)
-            else:
-                if iso:
-                    _hydro_loop(<_D1*> NULL, <_Lean*> NULL, <_Iso*> NULL, &A)
-                else:
-                    _hydro_loop(<_D1*> NULL, <_Lean*> NULL, <_Tensor*> NULL, &A)
-        elif dim == 2:
-            bad = _prep_pass(<_D2*> NULL, n, &omega[0], prep, &A, n_positive)
-            if bad >= 0:
-                pass
-            elif full:
-                if iso:
-                    _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Iso*> NULL, &A)
-                else:
-                    _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Tensor*> NULL, &A)
-            else:
-                if iso:
-                    _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Iso*> NULL, &A)
-                else:
-                    _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Tensor*> NULL, &A)
-        else:
-            bad = _prep_pass(<_D3*> NULL, n, &omega[0], prep, &A, n_positive)
-            if bad >= 0:
-                pass
-            elif full:
-                if iso:
-                    _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Iso*> NULL, &A)
-                else:
-                    _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Tensor*> NULL, &A)
-            else:
-                if iso:
-                    _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, &A)
-                else:
-                    _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, &A)
+        if try_iso:
+            iso = _iso_prep(<_D3*> NULL, n, &omega[0], IN, &A, n_positive, &nonpositive) == n
+            if iso and not nonpositive:
+                _iso_loop(<_D3*> NULL, &A, IN, OUT)
+            if not iso or nonpositive:
+                # anisotropic H, or a density to report: the general path
+                prep = <double*> malloc(3 * n * sizeof(double))
+                A.prep = prep
+                nomem = prep == NULL
+        if (not try_iso or not iso or nonpositive) and not nomem:
+            _general(dim, full, n, &omega[0], prep, &A, n_positive, &bad)
+    if scratch != NULL:
+        _scratch_give(scratch, size)
     free(prep)
+    if nomem:
+        raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
     return bad
+
+
+cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double* prep,
+                   _Hydro* A, Py_ssize_t n_positive, Py_ssize_t* bad) noexcept nogil:
+    """The general loop (any dimension, geometry and feature set), after its node pass;
+    ``bad`` is the node pass's density check (the loop is skipped if >= 0)."""
+    cdef bint iso = _isotropic(dim, n, A.H)
+    if dim == 1:
+        bad[0] = _prep_pass(<_D1*> NULL, n, omega, prep, A, n_positive)
+        if bad[0] >= 0:
+            pass
+        elif full:
+            _hydro_loop(<_D1*> NULL, <_Full*> NULL, <_Tensor*> NULL, A)
+        else:
+            _hydro_loop(<_D1*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
+    elif dim == 2:
+        bad[0] = _prep_pass(<_D2*> NULL, n, omega, prep, A, n_positive)
+        if bad[0] >= 0:
+            pass
+        elif full:
+            if iso:
+                _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Iso*> NULL, A)
+            else:
+                _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Tensor*> NULL, A)
+        else:
+            if iso:
+                _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Iso*> NULL, A)
+            else:
+                _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
+    else:
+        bad[0] = _prep_pass(<_D3*> NULL, n, omega, prep, A, n_positive)
+        if bad[0] >= 0:
+            pass
+        elif full:
+            if iso:
+                _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Iso*> NULL, A)
+            else:
+                _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Tensor*> NULL, A)
+        else:
+            if iso:
+                _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, A)
+            else:
+                _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
