@@ -539,7 +539,7 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
 
 cdef enum:
     _SIN = 16                   # doubles per input record
-    _AHEAD = 16                 # pairs ahead for the input records' prefetch
+    _AHEAD = 64                 # pairs ahead for the input records' prefetch
 
 
 # input record of node k at IN + k * _SIN (64-byte aligned): x (D), h = H[0, 0], v (D),
