@@ -31,7 +31,7 @@ from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
     _limiter_van_leer, _sgn, _sgn_nb, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
-from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch, prefetch_w
+from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch
 
 
 # -- feature tags of the hydrodynamics loop: _Lean leaves out the Balsara switch, the
@@ -513,29 +513,28 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
 
 
 # -- the isotropic lean loop: SPH's common case (H a multiple of the identity, no Balsara
-#    switch, limiter, tensile correction or XSPH) in 3D (written for any D; 1D and 2D
-#    take the general loop, see sph_pairs)
+#    switch, limiter, tensile correction or XSPH), taken in 3D (written for any D; 1D
+#    and 2D take the general loop, see sph_pairs)
 #
 # The stages and sums are those of the general loop's isotropic path; what differs is
-# where the data live. In the general loop a pair gathers node j from eight input
-# arrays (one cache line each) and adds into seven output arrays (ten lines in 3D);
-# here
+# where node data come from. The general loop gathers node j from eight input arrays
+# (a cache line each); here
 #
-#   * a node pass packs each node's inputs into a 128-byte input record (with the
-#     isotropic check of H in the same pass over H, and det H h^2, the factor of every
-#     gradient, precomputed), so a pair reads node j from two adjacent lines;
-#   * node j's additions go to a packed output record per node (three lines in 3D,
-#     contiguous, so the compiler packs them into two-wide operations); node i's run
-#     sums are flushed into its record; the records are copied into the output arrays
-#     once at the end (M from its upper triangle, mirrored, as the general loop does);
-#   * stage 1 asks for node j's output record (used in stage 4, a block later) and for
-#     the input record of the pair _AHEAD on: the nodes of the pairs are scattered, more
-#     so along a Morton curve, and the hardware prefetchers cannot guess them;
+#   * a node pass packs each node's inputs into a 128-byte input record (checking in
+#     the same pass over H that every H is isotropic, and precomputing det H h^2, the
+#     factor of every kernel gradient), so a pair reads node j from two adjacent lines;
+#   * stage 1 asks for the input record of the pair _AHEAD on: the nodes of the pairs
+#     are scattered (more so along a Morton curve than in lattice order), and the
+#     hardware prefetchers cannot guess them;
 #   * the records live in one block kept between calls (see _scratch_take), on huge
 #     pages where the system allows it (fewer TLB misses on the scattered reads).
 #
-# The sums are the general loop's with the tensors' terms grouped as (m c v_a) r_b
-# instead of m c (v_a r_b): the same to round-off.
+# Node j's sums go into the output arrays as in the general loop. (Packing them into
+# per-node output records too, copied out at the end, measured no faster at 1e5 nodes
+# and 16% slower at 1e6, where the copy is a pass through main memory.)
+#
+# The sums are the general loop's with det H h^2 precomputed per node: the same to
+# round-off.
 
 cdef enum:
     _SIN = 16                   # doubles per input record
@@ -573,22 +572,6 @@ cdef inline int _in_lid(int D) noexcept nogil:
 
 cdef inline int _in_dh2(int D) noexcept nogil:
     return 2 * D + 8
-
-
-# output record of node k at OUT + k * _out_stride(D): dv/dt (D), deps/dt, DvDx (D*D),
-# the upper triangle of M (D(D+1)/2, row by row), the kernel sum, the neighbour count,
-# max q, the summed density; padded to whole cache lines (3D: 24 doubles, 2D: 16)
-cdef inline int _out_dv(int D) noexcept nogil:
-    return D + 1
-
-cdef inline int _out_m(int D) noexcept nogil:
-    return D + 1 + D * D
-
-cdef inline int _out_w(int D) noexcept nogil:
-    return D + 1 + D * D + (D * (D + 1)) // 2
-
-cdef inline int _out_stride(int D) noexcept nogil:
-    return ((_out_w(D) + 4 + 7) // 8) * 8
 
 
 cdef Py_ssize_t _iso_prep(const Dim* tag, Py_ssize_t n, const double* omega, double* IN,
@@ -634,13 +617,26 @@ cdef Py_ssize_t _iso_prep(const Dim* tag, Py_ssize_t n, const double* omega, dou
         R[_in_dh2(D)] = dt * (h0 * h0)
         bad = bad | ((i < n_positive) & (not A.rho[i] > 0.0))
     nonpositive[0] = bad
+    for i in range(n * D):
+        A.DvDt[i] = 0.0
+    for i in range(n * D * D):
+        A.DvDx[i] = 0.0
+    for i in range(n):
+        A.DepsDt[i] = 0.0
+        A.wsum[i] = 0.0
+        A.nneigh[i] = 0.0
+        A.max_q[i] = 0.0
+    if A.do_M:
+        for i in range(n * D * D):
+            A.Mc[i] = 0.0
+    if A.do_rho:
+        for i in range(n):
+            A.rho_sum[i] = 0.0
     return n
 
 
-cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) noexcept nogil:
+cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
-    cdef int S = _out_stride(D), OE = D, ODV = _out_dv(D), OM = _out_m(D), OW = _out_w(D)
-    cdef double* Oj
     cdef int IH = _in_h(D), IV = _in_v(D), IM = _in_m(D), ICS = _in_cs(D)
     cdef int IRHO = _in_rho(D), IPR = _in_prho(D), IRI = _in_rinv(D), IDET = _in_det(D)
     cdef int ILID = _in_lid(D), IDH2 = _in_dh2(D)
@@ -665,8 +661,7 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
     cdef double sDV[9]
     cdef double sM[9]
     cdef double sE = 0.0, sW = 0.0, sN = 0.0, sR = 0.0, sQ = -HUGE_VAL
-    cdef double ui[3]
-    cdef double uj[3]
+    cdef double T[9]
     cdef double dlt[3]
     cdef double e, e2, s, s2, fij, mui, muj, qi, qj, mj, ci, cj, Ai, Aj, g, vr
     cdef const double* r
@@ -692,8 +687,6 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
     cdef int kind = A.kind
     cdef double norm = A.norm
     cdef Py_ssize_t npairs = A.npairs
-    for k in range(A.n * S):
-        OUT[k] = 0.0
     for a in range(3):
         sV[a] = 0.0
     for a in range(9):
@@ -703,10 +696,9 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
         nb = npairs - k0
         if nb > _BLOCK:
             nb = _BLOCK
-        # stage 1: r_ij, v_ij, |eta| = h |r| for both nodes. Node j's output record is
-        # asked for here, to be in cache when stage 4 adds into it, and the input record
-        # of the pair _AHEAD on (the pairs' nodes are scattered: the hardware cannot
-        # guess them)
+        # stage 1: r_ij, v_ij, |eta| = h |r| for both nodes; the input record of the pair
+        # _AHEAD on is asked for (the pairs' nodes are scattered: the hardware
+        # prefetchers cannot guess them)
         for p in range(nb):
             k = k0 + p + _AHEAD
             k = k if k < npairs else npairs - 1
@@ -715,9 +707,6 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
             prefetch(&Rj[8])
             Ri = &IN[PI[k0 + p] * _SIN]
             Rj = &IN[PJ[k0 + p] * _SIN]
-            Oj = &OUT[PJ[k0 + p] * S]
-            for a in range(0, S, 8):
-                prefetch_w(&Oj[a])
             for a in range(D):
                 br[3 * p + a] = Ri[a] - Rj[a]
                 bv[3 * p + a] = Ri[IV + a] - Rj[IV + a]
@@ -763,7 +752,7 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
             j = PJ[k]
             if i != cur:
                 if cur >= 0:
-                    _iso_flush(tag, &OUT[cur * S], sV, sE, sDV, sM, sR, sW, sN, sQ, do_M, do_rho)
+                    _iso_flush(tag, A, cur, sV, sE, sDV, sM, sR, sW, sN, sQ)
                 cur = i
                 Ri = &IN[i * _SIN]
                 mi = Ri[IM]
@@ -779,7 +768,6 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
                 sR = 0.0
                 sQ = -HUGE_VAL
             Rj = &IN[j * _SIN]
-            Oj = &OUT[j * S]
             mj = Rj[IM]
             r = &br[3 * p]
             vij = &bv[3 * p]
@@ -790,14 +778,14 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
 
             # neighbour statistics (ideal H), the density sum, the largest viscous pressure
             sW += bw[2 * p]
-            Oj[OW] += bw[2 * p + 1]
+            wsum[j] += bw[2 * p + 1]
             sN += 1.0
-            Oj[OW + 1] += 1.0
+            nneigh[j] += 1.0
             if do_rho and lidi == Rj[ILID]:
                 sR += mj * bw[2 * p] * IN[i * _SIN + IDET]
-                Oj[OW + 3] += mi * bw[2 * p + 1] * Rj[IDET]
+                rho_sum[j] += mi * bw[2 * p + 1] * Rj[IDET]
             sQ = _max(bq[2 * p], sQ)
-            Oj[OW + 2] = _max(bq[2 * p + 1], Oj[OW + 2])
+            max_q[j] = _max(bq[2 * p + 1], max_q[j])
 
             # grad W_i = c_i r, grad W_j = c_j r: the tensors are multiples of v_ij (x) r
             # and r (x) r
@@ -806,101 +794,62 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN, double* OUT) no
             for a in range(D):
                 dlt[a] = g * r[a]
                 sV[a] -= mj * dlt[a]
-                Oj[a] += mi * dlt[a]
+                DvDt[j * D + a] += mi * dlt[a]
                 vr = vr + vij[a] * r[a]
             if compatible:
                 for a in range(D):
                     pacc[k * D + a] = -mj * dlt[a]
             sE += mj * Ai * ci * vr
-            Oj[OE] += mi * Aj * cj * vr
-            # the tensors -m c v_ij (x) r and -m c r (x) r as (m c v_a) r_b, (m c r_a) r_b
+            DepsDt[j] += mi * Aj * cj * vr
             ci = mj * ci
             cj = mi * cj
             for a in range(D):
-                ui[a] = ci * vij[a]
-                uj[a] = cj * vij[a]
-            for a in range(D):
                 for b in range(D):
-                    sDV[a * D + b] -= ui[a] * r[b]
-            for a in range(D):
-                for b in range(D):
-                    Oj[ODV + a * D + b] -= uj[a] * r[b]
+                    T[a * D + b] = vij[a] * r[b]
+            out = &DvDx[j * D * D]
+            for a in range(D * D):
+                sDV[a] -= ci * T[a]
+                out[a] -= cj * T[a]
             if do_M:
-                # r (x) r is symmetric: the upper triangle only (r_a r_b == r_b r_a, so
-                # the mirrored sums are symmetric), packed
-                for a in range(D):
-                    ui[a] = ci * r[a]
-                    uj[a] = cj * r[a]
-                t = 0
+                # r (x) r is symmetric: the upper triangle only, mirrored after the
+                # loop (r_a r_b == r_b r_a exactly, so the sums are the same bits)
+                out = &Mc[j * D * D]
                 for a in range(D):
                     for b in range(a, D):
-                        sM[t] -= ui[a] * r[b]
-                        t = t + 1
-                t = 0
-                for a in range(D):
-                    for b in range(a, D):
-                        Oj[OM + t] -= uj[a] * r[b]
-                        t = t + 1
+                        vr = r[a] * r[b]
+                        sM[a * D + b] -= ci * vr
+                        out[a * D + b] -= cj * vr
         k0 += nb
     if cur >= 0:
-        _iso_flush(tag, &OUT[cur * S], sV, sE, sDV, sM, sR, sW, sN, sQ, do_M, do_rho)
-    _iso_copy_out(tag, A, OUT)
+        _iso_flush(tag, A, cur, sV, sE, sDV, sM, sR, sW, sN, sQ)
+    if do_M:
+        for k in range(A.n):
+            out = &Mc[k * D * D]
+            for a in range(D):
+                for b in range(a + 1, D):
+                    out[b * D + a] = out[a * D + b]
 
 
-cdef inline void _iso_flush(const Dim* tag, double* O, const double* sV, double sE,
-                            const double* sDV, const double* sM, double sR, double sW,
-                            double sN, double sQ, bint do_M, bint do_rho) noexcept nogil:
-    """Add node i's run sums into its output record ``O``."""
+cdef inline void _iso_flush(const Dim* tag, _Hydro* A, int64_t i, const double* sV,
+                            double sE, const double* sDV, const double* sM, double sR,
+                            double sW, double sN, double sQ) noexcept nogil:
+    """Add node i's run sums into the outputs."""
     cdef int D = sizeof(Dim) // sizeof(double)
-    cdef int NM = (D * (D + 1)) // 2, OM = _out_m(D), OW = _out_w(D), ODV = _out_dv(D)
     cdef int a
     for a in range(D):
-        O[a] += sV[a]
-    O[D] += sE
+        A.DvDt[i * D + a] += sV[a]
+    A.DepsDt[i] += sE
     for a in range(D * D):
-        O[ODV + a] += sDV[a]
-    if do_M:
-        for a in range(NM):
-            O[OM + a] += sM[a]
-    if do_rho:
-        O[OW + 3] += sR
-    O[OW] += sW
-    O[OW + 1] += sN
-    if sQ > O[OW + 2]:
-        O[OW + 2] = sQ
-
-
-cdef void _iso_copy_out(const Dim* tag, _Hydro* A, const double* OUT) noexcept nogil:
-    """The output records into the output arrays (M unpacked and mirrored)."""
-    cdef int D = sizeof(Dim) // sizeof(double)
-    cdef int S = _out_stride(D), OW = _out_w(D), OM = _out_m(D), ODV = _out_dv(D)
-    cdef Py_ssize_t k
-    cdef int a, b, t
-    cdef const double* O
-    cdef double* Mk
-    for k in range(A.n):
-        O = &OUT[k * S]
-        for a in range(D):
-            A.DvDt[k * D + a] = O[a]
-        A.DepsDt[k] = O[D]
-        for a in range(D * D):
-            A.DvDx[k * D * D + a] = O[ODV + a]
-        A.wsum[k] = O[OW]
-        A.nneigh[k] = O[OW + 1]
-        A.max_q[k] = O[OW + 2]
+        A.DvDx[i * D * D + a] += sDV[a]
     if A.do_M:
-        for k in range(A.n):
-            O = &OUT[k * S]
-            Mk = &A.Mc[k * D * D]
-            t = 0
-            for a in range(D):
-                for b in range(a, D):
-                    Mk[a * D + b] = O[OM + t]
-                    Mk[b * D + a] = O[OM + t]
-                    t = t + 1
+        for a in range(D * D):
+            A.Mc[i * D * D + a] += sM[a]
     if A.do_rho:
-        for k in range(A.n):
-            A.rho_sum[k] = OUT[k * S + OW + 3]
+        A.rho_sum[i] += sR
+    A.wsum[i] += sW
+    A.nneigh[i] += sN
+    if sQ > A.max_q[i]:
+        A.max_q[i] = sQ
 
 
 # -- scratch kept between calls: the node records of a large problem are tens of MB, and
@@ -973,7 +922,6 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     cdef char* scratch = NULL
     cdef size_t size = 0
     cdef double* IN = NULL
-    cdef double* OUT = NULL
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.sph_pairs: dim must be 1, 2 or 3, got {dim}")
     _check_rows("pj", pj.shape[0], npairs)
@@ -1049,16 +997,14 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     cdef bint iso = False, nonpositive = False, nomem = False
     cdef Py_ssize_t bad = -1
     # the isotropic lean loop (3D) needs the node records; the general loop the per-node
-    # constants ``prep``. (In 2D the record loop measures 0-7% slower than the general
-    # one: with 10 neighbours per node instead of 28, the record passes cost more per
-    # pair than the packed reads save.)
+    # constants ``prep``. (In 2D, with 10 neighbours per node instead of 28, the record
+    # loop measured no faster than the general one.)
     cdef bint try_iso = dim == 3 and not full
     if try_iso:
-        scratch = _scratch_take((_SIN + _out_stride(dim)) * n * sizeof(double) + 64, &size)
+        scratch = _scratch_take(_SIN * n * sizeof(double) + 64, &size)
         if scratch == NULL:
             raise MemoryError(f"_sph.sph_pairs: cannot allocate the records of {n} nodes")
         IN = <double*> (scratch + (64 - (<size_t> scratch) % 64))
-        OUT = IN + _SIN * n
     else:
         prep = <double*> malloc(3 * n * sizeof(double))
         if prep == NULL:
@@ -1068,7 +1014,7 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
         if try_iso:
             iso = _iso_prep(<_D3*> NULL, n, &omega[0], IN, &A, n_positive, &nonpositive) == n
             if iso and not nonpositive:
-                _iso_loop(<_D3*> NULL, &A, IN, OUT)
+                _iso_loop(<_D3*> NULL, &A, IN)
             if not iso or nonpositive:
                 # anisotropic H, or a density to report: the general path
                 prep = <double*> malloc(3 * n * sizeof(double))
