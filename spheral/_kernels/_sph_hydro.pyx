@@ -23,13 +23,13 @@
 # correction tensor M, a sum of multiples of r (x) r, is symmetric: only its upper
 # triangle is summed over the pairs and it is mirrored once per node at the end.
 
-from libc.math cimport fabs, pow, exp, fmin, fmax, sqrt, HUGE_VAL
+from libc.math cimport fabs, pow, exp, fmin, fmax, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
-    _limiter_van_leer, _sgn, _sgn_nb, _max, _q_term, _check_rows)
+    _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch
 
@@ -579,8 +579,10 @@ cdef Py_ssize_t _iso_prep(const Dim* tag, Py_ssize_t n, const double* omega, dou
     """The input records of all nodes, while every H is a multiple of the identity;
     ``nonpositive`` set if a node below ``n_positive`` has a density that is not > 0.
 
-    Returns n if every H is isotropic (the records are complete), else the number of
-    nodes filled before the first that is not (the caller takes the general path)."""
+    Returns n if every H is isotropic (the records are complete, the outputs zeroed),
+    else the number of nodes filled before the first that is not (the caller takes the
+    general path, which zeroes the outputs itself). The node list id is stored as a
+    double (exact: ids are small integers) and compared as one."""
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t i
     cdef int a, b
