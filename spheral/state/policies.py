@@ -85,6 +85,15 @@ class UpdatePolicyBase:
     depends_on : iterable of str, optional
         Field names (not full keys) that must be updated before this policy fires.
 
+    Attributes
+    ----------
+    overwrites : bool
+        Class data, False by default: True promises that :meth:`update` sets every
+        internal value of the fields it controls without reading their old values
+        (replacements, equations of state), so integrators restore only the ghost rows of
+        those fields right before a full update. A policy that reads its old value must
+        leave it False.
+
     Notes
     -----
     ``update(key, state, derivs, multiplier, t, dt)`` advances the entry ``key`` of
