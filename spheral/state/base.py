@@ -4,7 +4,7 @@ Entries are keyed by strings. Fields use ``"<field name>|<node list name>"``
 (:meth:`StateBase.key`); a FieldList's policy key is ``"<field name>|*"``. Other objects
 (scalars, arrays, lists, arbitrary objects) are enrolled under a key of the caller's choice.
 
-Three copy-like operations, with Spheral's semantics (spec: "Reference Versus Copy
+The copy-like operations, with Spheral's semantics (spec: "Reference Versus Copy
 Semantics"):
 
 ``copy()`` / ``copy.copy(state)``
@@ -24,6 +24,13 @@ Semantics"):
     The same owned snapshot as ``other.copy(); copy_state()``, taken into a registry that
     is already a snapshot: the storage it owns is refilled in place (``np.copyto``), so an
     integrator that snapshots every step allocates nothing once the shapes have settled.
+``copy_changes_from(other, base, names)``
+    A read-only snapshot of ``other`` that owns copies of the fields named in ``names``
+    only and shares ``base``'s entries for the rest (an integrator's restore point when
+    the packages declared what their hooks write, ``Physics.hook_writes``).
+``assign(other, ghosts_only=keys)``
+    As ``assign``, copying only the ghost rows of the Fields under ``keys`` (their
+    internal values are about to be overwritten, ``UpdatePolicyBase.overwrites``).
 """
 
 import copy as _copy
