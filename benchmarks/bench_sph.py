@@ -15,7 +15,8 @@ reports, on that pair list:
   pairs (r_ij, W and grad W for both nodes, equal and opposite accumulation): what the
   machine gives a minimal pair loop at the same moment;
 * ``density``: the density / grad-h pair pass, ``_sph.density_sum``;
-* ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs``;
+* ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs`` (the AVX2 build where the
+  processor has AVX2; the baseline build's rate is printed beside it then);
 * ``evaluation``: one full derivative evaluation of the integrator (the packages'
   ``initialize``, ``evaluate_derivatives``, ``finalize_derivatives`` and the zeroing of
   the derivatives: density pass, hydro pass, per-node passes, and everything in Python
@@ -52,7 +53,7 @@ import time
 import numpy as np
 
 import spheral as sph
-from spheral._kernels import _smoothing, _sph, _sph_baseline
+from spheral._kernels import _smoothing, _sph, _sph_baseline, _sph_hydro
 from spheral.eos import GammaLawGas
 from spheral.kernels import WendlandC4
 from spheral.physics.hydro import SPH
@@ -124,7 +125,10 @@ def kernel_times(db, kernel, repeat):
             0.01, False, False, False, z(1), False, z((1, D * D)), 1.0, 0.2, 0.0, 4.0, 1.0, False,
             True)
     t_hydro = best_of(repeat, lambda: _sph.sph_pairs(*args, *outs))
-    return t_plain, t_dens, t_hydro
+    t_base = None
+    if _sph.sph_pairs is not _sph_hydro.sph_pairs:      # the AVX2 build is in use
+        t_base = best_of(repeat, lambda: _sph_hydro.sph_pairs(*args, *outs))
+    return t_plain, t_dens, t_hydro, t_base
 
 
 @contextlib.contextmanager
@@ -183,7 +187,7 @@ def bench(dim, n_target, steps, repeat, h_update, morton):
     n = nl.n_internal
     t_nb = best_of(repeat, db.update_connectivity_map)
     npairs = db.connectivity_map.num_pairs
-    t_plain, t_dens, t_hydro = kernel_times(db, kernel, repeat)
+    t_plain, t_dens, t_hydro, t_base = kernel_times(db, kernel, repeat)
 
     integ = SynchronousRK2(db, [hydro], dt_max=1e-4)
     integ.step(1.0)                                       # warm-up: buffers, first votes
@@ -212,7 +216,8 @@ def bench(dim, n_target, steps, repeat, h_update, morton):
     print(f"\n{dim}D  N = {n}  pairs = {npairs} ({2 * npairs / n:.1f} neighbours per node)  "
           f"neighbour search {t_nb * 1e3:.1f} ms")
     print(f"  pair loops, pairs/s    plain {rate(t_plain):.3g}   density {rate(t_dens):.3g}   "
-          f"hydro {rate(t_hydro):.3g}   (hydro/plain {t_plain / t_hydro:.2f})")
+          f"hydro {rate(t_hydro):.3g}   (hydro/plain {t_plain / t_hydro:.2f})"
+          + ("" if t_base is None else f"   hydro of the baseline build {rate(t_base):.3g}"))
     print(f"  derivative evaluation  {per['evaluation'] / integ.derivative_evaluations_per_step * 1e3:.2f} ms"
           f" = {eval_rate:.3g} pairs/s")
     print(f"  step {step * 1e3:.2f} ms = {step / n * 1e9:.0f} ns per node; phases (ms per step):")
