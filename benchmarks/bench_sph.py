@@ -15,8 +15,9 @@ reports, on that pair list:
   pairs (r_ij, W and grad W for both nodes, equal and opposite accumulation): what the
   machine gives a minimal pair loop at the same moment;
 * ``density``: the density / grad-h pair pass, ``_sph.density_sum``;
-* ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs`` (the AVX2 build where the
-  processor has AVX2; the baseline build's rate is printed beside it then);
+* ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs``;
+* the density and hydro passes run their AVX2 builds where the processor has AVX2; the
+  baseline builds' rates are printed beside them then;
 * ``evaluation``: one full derivative evaluation of the integrator (the packages'
   ``initialize``, ``evaluate_derivatives``, ``finalize_derivatives`` and the zeroing of
   the derivatives: density pass, hydro pass, per-node passes, and everything in Python
@@ -53,7 +54,7 @@ import time
 import numpy as np
 
 import spheral as sph
-from spheral._kernels import _smoothing, _sph, _sph_baseline, _sph_hydro
+from spheral._kernels import _smoothing, _sph, _sph_baseline, _sph_density, _sph_hydro
 from spheral.eos import GammaLawGas
 from spheral.kernels import WendlandC4
 from spheral.physics.hydro import SPH
@@ -126,8 +127,10 @@ def kernel_times(db, kernel, repeat):
             True)
     t_hydro = best_of(repeat, lambda: _sph.sph_pairs(*args, *outs))
     t_base = None
-    if _sph.sph_pairs is not _sph_hydro.sph_pairs:      # the AVX2 build is in use
-        t_base = best_of(repeat, lambda: _sph_hydro.sph_pairs(*args, *outs))
+    if _sph.sph_pairs is not _sph_hydro.sph_pairs:      # the AVX2 builds are in use
+        t_base = (best_of(repeat, lambda: _sph_density.density_sum(
+                      pi, pj, D, kernel.kind, kernel.norm, x, H, m, lid, w1, w2, w3)),
+                  best_of(repeat, lambda: _sph_hydro.sph_pairs(*args, *outs)))
     return t_plain, t_dens, t_hydro, t_base
 
 
@@ -217,7 +220,8 @@ def bench(dim, n_target, steps, repeat, h_update, morton):
           f"neighbour search {t_nb * 1e3:.1f} ms")
     print(f"  pair loops, pairs/s    plain {rate(t_plain):.3g}   density {rate(t_dens):.3g}   "
           f"hydro {rate(t_hydro):.3g}   (hydro/plain {t_plain / t_hydro:.2f})"
-          + ("" if t_base is None else f"   hydro of the baseline build {rate(t_base):.3g}"))
+          + ("" if t_base is None else f"   baseline builds (no AVX2): density "
+                                           f"{rate(t_base[0]):.3g}, hydro {rate(t_base[1]):.3g}"))
     print(f"  derivative evaluation  {per['evaluation'] / integ.derivative_evaluations_per_step * 1e3:.2f} ms"
           f" = {eval_rate:.3g} pairs/s")
     print(f"  step {step * 1e3:.2f} ms = {step / n * 1e9:.0f} ns per node; phases (ms per step):")

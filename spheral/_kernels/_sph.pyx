@@ -4,9 +4,9 @@
 #
 #   _sph_density.pyx   density_sum, density_nodes (density / grad-h pass), zeroth_moment_sum
 #                      (ideal-H moment pass), kernel_values
-#   _sph_hydro.pyx     sph_pairs (the hydrodynamics pass); _sph_hydro_avx2.pyx is the same
-#                      source built for AVX2, taken at import where the processor has it
-#                      (select_simd)
+#   _sph_hydro.pyx     sph_pairs (the hydrodynamics pass)
+#   *_avx2.pyx         the density and hydro sources built for AVX2, taken at import where
+#                      the processor has it (select_simd)
 #   _sph_nodes.pyx     finish_nodes (per-node completion), compatible_energy
 #   _sph_common.pxd    dimension tags, tensor and scalar helpers
 #   _sph_kernel.pxd    the analytic kernels evaluated a block of distances at a time
@@ -59,36 +59,45 @@
 # and the pair acceleration a_ij = -m_j [...] (node i's share; node j's is -m_i/m_j a_ij) is
 # stored per pair for the compatible energy update.
 
-from spheral._kernels._sph_density import (density_nodes, density_sum, kernel_values,
-                                           zeroth_moment_sum)
+from spheral._kernels import _sph_density, _sph_hydro
 from spheral._kernels._sph_hydro import cpu_has_avx2
-from spheral._kernels._sph_hydro import sph_pairs as _sph_pairs_baseline
 from spheral._kernels._sph_nodes import compatible_energy, finish_nodes
 
 __all__ = ["density_sum", "density_nodes", "zeroth_moment_sum", "kernel_values", "sph_pairs",
            "finish_nodes", "compatible_energy", "select_simd"]
 
-sph_pairs = _sph_pairs_baseline
+# the passes that have an AVX2 build: module -> the names this module takes from it
+_BUILDS = {"_sph_density": ("density_sum", "density_nodes", "zeroth_moment_sum",
+                            "kernel_values"),
+           "_sph_hydro": ("sph_pairs",)}
 
 
 def select_simd(avx2=True):
-    """Choose the build of the hydro pair pass; returns True if the AVX2 build is in use.
+    """Choose the builds of the density and hydro passes; returns True if the AVX2 builds
+    are in use.
 
-    ``avx2=True`` (the choice at import) takes the build compiled for AVX2
-    (``_sph_hydro_avx2``) where it was built (x86-64) and the processor supports it, else
-    the baseline build; ``avx2=False`` takes the baseline build. Both give the same
-    results bit for bit; the AVX2 build is faster (3D hydro pass about 7%).
+    ``avx2=True`` (the choice at import) takes the builds compiled for AVX2
+    (``_sph_density_avx2``, ``_sph_hydro_avx2``) where they were built (x86-64) and the
+    processor supports AVX2, else the baseline builds; ``avx2=False`` takes the baseline
+    builds. Both give the same results bit for bit; the AVX2 builds are faster (at
+    N = 1e5: density pass 10-20%, hydro pass 5-13%).
     """
-    global sph_pairs
-    sph_pairs = _sph_pairs_baseline
+    import importlib
+
+    chosen = {"_sph_density": _sph_density, "_sph_hydro": _sph_hydro}
+    fast = False
     if avx2 and cpu_has_avx2():
         try:
-            from spheral._kernels._sph_hydro_avx2 import sph_pairs as fast
+            chosen = {name: importlib.import_module(f"spheral._kernels.{name}_avx2")
+                      for name in _BUILDS}
+            fast = True
         except ImportError:     # not built (not x86-64)
-            return False
-        sph_pairs = fast
-        return True
-    return False
+            pass
+    g = globals()
+    for name, functions in _BUILDS.items():
+        for f in functions:
+            g[f] = getattr(chosen[name], f)
+    return fast
 
 
 select_simd(True)

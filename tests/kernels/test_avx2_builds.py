@@ -1,16 +1,20 @@
-"""The AVX2 build of the hydro pair pass (``_sph_hydro_avx2``, the same source compiled
-with -mavx2 -mno-fma) gives the baseline build's results bit for bit, on the general loop
-(1D, 2D, anisotropic H, every optional feature) and the isotropic lean loop (3D); and
-``_sph.select_simd`` switches between them."""
+"""The AVX2 builds (``_sph_hydro_avx2``, ``_sph_density_avx2``: the same sources compiled
+with -mavx2 -mno-fma) give the baseline builds' results bit for bit: the hydro pass on the
+general loop (1D, 2D, anisotropic H, every optional feature) and the isotropic lean loop
+(3D), the density pass (gather and scatter), its node pass with the equation of state, the
+zeroth moment and the kernel table; and ``_sph.select_simd`` switches between them."""
 
 import numpy as np
 import pytest
 
-from spheral._kernels import _sph, _sph_hydro
-from spheral.kernels import CubicSpline, WendlandC4
+from spheral._kernels import _sph, _sph_density, _sph_hydro
+from spheral.eos import GammaLawGas
+from spheral.kernels import CubicSpline, NBSpline, WendlandC4
 
 avx2 = pytest.importorskip("spheral._kernels._sph_hydro_avx2",
                            reason="the AVX2 build exists on x86-64 only")
+davx2 = pytest.importorskip("spheral._kernels._sph_density_avx2",
+                            reason="the AVX2 build exists on x86-64 only")
 if not _sph_hydro.cpu_has_avx2():
     pytest.skip("this processor has no AVX2", allow_module_level=True)
 
@@ -68,11 +72,57 @@ def test_avx2_build_gives_the_baseline_bits(dim, aniso, full):
     assert np.any(ref["DvDt"] != 0.0) and np.any(ref["M"] != 0.0)
 
 
-def test_select_simd_switches_the_build():
+def _same_bits(a, b):
+    return a.shape == b.shape and np.array_equal(a.view(np.uint64), b.view(np.uint64))
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("aniso", [False, True], ids=["isotropic", "anisotropic"])
+def test_density_avx2_build_gives_the_baseline_bits(dim, aniso):
+    kernel = (NBSpline(5, dim) if dim == 2 else WendlandC4(dim))
+    x, v, H, c, lid, pi, pj, G, fshear = _problem(dim, {1: 300, 2: 400, 3: 500}[dim],
+                                                 7 * dim + aniso, aniso)
+    n = x.shape[0]
+    eps = np.random.default_rng(dim).uniform(0.5, 2.0, n)
+    outs = []
+    for mod in (_sph_density, davx2):
+        got = {}
+        for scatter in (False, True):
+            sums = [np.full(n, np.nan) for _ in range(3)]
+            det = np.empty(n)
+            mod.density_sum(pi, pj, dim, kernel.kind, kernel.norm, x, H, c["m"], lid, *sums,
+                            scatter=scatter, zero=True, det_out=det)
+            rho, om, P, cs = (np.empty(n) for _ in range(4))
+            mod.density_nodes(0, n, dim, 0.7, c["m"], H, *sums, 0.0, np.inf, True, True,
+                              rho, om, eos=GammaLawGas(5.0 / 3.0, min_pressure=0.0).fused_form(),
+                              eps=eps, P_out=P, cs_out=cs, det=det)
+            got.update({f"{scatter}:{k}": a for k, a in
+                        zip(("rho", "wsum", "etawsum", "det", "rho_n", "omega", "P", "cs"),
+                            (*sums, det, rho, om, P, cs))})
+        moment = np.full(n, np.nan)
+        mod.zeroth_moment_sum(pi, pj, dim, kernel.kind, kernel.norm, x, H, c["m"], c["rho"],
+                              lid, moment, zero=True)
+        got["moment"] = moment
+        eta = np.linspace(0.0, 2.5, 1001)
+        w, dw = np.empty_like(eta), np.empty_like(eta)
+        mod.kernel_values(kernel.kind, kernel.norm, eta, w, dw)
+        got["w"], got["dw"] = w, dw
+        outs.append(got)
+    ref, new = outs
+    for name in ref:
+        assert _same_bits(ref[name], new[name]), name
+    assert np.all(np.isfinite(ref["True:rho_n"])) and np.any(ref["moment"] != 0.0)
+
+
+def test_select_simd_switches_the_builds():
     try:
         assert _sph.select_simd(False) is False
         assert _sph.sph_pairs is _sph_hydro.sph_pairs
+        assert _sph.density_sum is _sph_density.density_sum
+        assert _sph.zeroth_moment_sum is _sph_density.zeroth_moment_sum
         assert _sph.select_simd(True) is True
         assert _sph.sph_pairs is avx2.sph_pairs
+        assert _sph.density_sum is davx2.density_sum
+        assert _sph.density_nodes is davx2.density_nodes
     finally:
         _sph.select_simd(True)
