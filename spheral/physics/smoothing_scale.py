@@ -43,7 +43,8 @@ Each evaluation is one compiled pair pass for the zeroth moment
 (``spheral._kernels._smoothing.smoothing_nodes``) that inverts the moment table, applies
 the update rule and the bounds and writes ``"new H"``, ``"mass zeroth moment"`` and
 ``"delta H"`` straight into the derivative fields; the flat moment buffer is kept between
-calls (with one node list the pair pass sums into the ``"mass zeroth moment"`` field itself). :func:`ideal_h` is the same rule in numpy, the reference the tests hold the
+calls (with one node list the pair pass sums into the ``"mass zeroth moment"`` field
+itself). :func:`ideal_h` is the same rule in numpy, the reference the tests hold the
 compiled pass to.
 """
 

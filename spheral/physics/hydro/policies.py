@@ -12,7 +12,7 @@ import numpy as np
 
 from ..._kernels import _eos
 from ..._kernels import _policy_ops as _ops
-from ...eos import fused_form_of
+from ...eos import _flat_same, fused_form_of
 from ...errors import MissingDerivativeError, PolicyError
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import INCREMENT_PREFIX, KEY_SEPARATOR
@@ -61,16 +61,13 @@ class _EOSPolicy(FieldUpdatePolicy):
         target = f.values
         eos = _eos_of(key, f)
         form = fused_form_of(eos)
-        if form is not None and target.ndim == 1:
-            r, e = rho.values, eps.values
-            if (r.shape == target.shape and e.shape == target.shape
-                    and r.flags.c_contiguous and e.flags.c_contiguous
-                    and target.flags.c_contiguous):
-                bad = self._fused(form, r, e, target)
-                if bad is not None:
-                    if bad >= 0:
-                        self._raise(key, f, eos, r, e)
-                    return
+        r, e = rho.values, eps.values
+        if form is not None and _flat_same(target, r, e):
+            bad = self._fused(form, r, e, target)
+            if bad is not None:
+                if bad >= 0:
+                    self._raise(key, f, eos, r, e)
+                return
         new = self._scratch.get(key)
         if new is None or new.shape != target.shape:
             new = self._scratch[key] = np.empty(target.shape)

@@ -403,18 +403,14 @@ class SPH(Physics):
                 form = fused_form_of(nl.eos)
                 if form is None:
                     generic.append(nl)
-            if form is None:
-                _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
-                                   nl.rho_max, rigorous, self.gradh,
-                                   nl.mass_density.values if rigorous else none,
-                                   self.omega(nl).values if self.gradh else none, det=det)
-            else:
-                _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
-                                   nl.rho_max, True, self.gradh, nl.mass_density.values,
-                                   self.omega(nl).values if self.gradh else none, form,
-                                   nl.specific_thermal_energy.values,
-                                   self.pressure(nl).values, self.sound_speed(nl).values,
-                                   det=det)
+            fused = form is not None
+            _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
+                               nl.rho_max, rigorous, self.gradh,
+                               nl.mass_density.values if rigorous else none,
+                               self.omega(nl).values if self.gradh else none, form,
+                               nl.specific_thermal_energy.values if fused else None,
+                               self.pressure(nl).values if fused else None,
+                               self.sound_speed(nl).values if fused else None, det=det)
         for nl in generic:
             self._eos_of(nl)
 
