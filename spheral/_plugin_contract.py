@@ -33,6 +33,7 @@ from typing import NamedTuple
 from .errors import ContractError
 from .field import Field
 from .field_names import INCREMENT_PREFIX, KEY_SEPARATOR, WILDCARD
+from .physics.base import hook_writes_problems
 
 __all__ = ["ContractProblem", "check_package", "find_problems"]
 
@@ -264,19 +265,9 @@ def _hook_writes_problems(packages, state):
     known = state.field_names()
     for p in packages:
         declared = getattr(p, "hook_writes", None)
-        if declared is None:
-            continue
-        if isinstance(declared, str) or not all(isinstance(n, str) for n in declared):
-            out.append(ContractProblem(
-                _label(p), "hook_writes", "*",
-                f"must be None or a collection of field names (str), got {declared!r}"))
-            continue
-        for name in sorted(set(declared) - known):
-            close = difflib.get_close_matches(name, sorted(known), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            out.append(ContractProblem(
-                _label(p), "hook_writes", "*",
-                f"names {name!r}, which no package registered in the State{hint}"))
+        if declared is not None:
+            out += [ContractProblem(_label(p), "hook_writes", "*", message)
+                    for message in hook_writes_problems(declared, known)]
     return out
 
 

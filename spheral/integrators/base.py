@@ -31,7 +31,7 @@ import warnings
 from .. import parallel
 from ..database import DataBase
 from ..errors import StepFailedError, TimeStepError, ValidationError
-from ..physics.base import Physics
+from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
 from ._ghosts import GhostsAndConnectivity
 from ._hooks import PackageHooks
@@ -66,20 +66,13 @@ def _hook_writes(packages, known):
         declared = getattr(p, "hook_writes", None)
         if declared is None:
             return None
-        problem = None
-        if isinstance(declared, str) or not all(isinstance(n, str) for n in declared):
-            problem = f"must be None or a collection of field names (str), got {declared!r}"
-        else:
-            unknown = sorted(set(declared) - known)
-            if unknown:
-                problem = (f"names fields the State does not hold: {unknown} (registered "
-                           f"field names: {sorted(known)})")
-        if problem:
+        problems = hook_writes_problems(declared, known)
+        if problems:
             try:
                 label = p.label()
             except Exception:
                 label = type(p).__name__
-            raise ValidationError(f"package {label!r}: hook_writes {problem}")
+            raise ValidationError(f"package {label!r}: hook_writes " + "; ".join(problems))
         names.update(declared)
     return names
 

@@ -1,8 +1,27 @@
 """Physics: the package contract the integrators drive (spec: "Physics Package Contract")."""
 
+import difflib
+
 from ..errors import PhysicsError
 
 __all__ = ["Physics"]
+
+
+def hook_writes_problems(declared, known):
+    """What is wrong with a package's declared ``hook_writes`` (not None), as messages.
+
+    ``known`` is the set of field names the State holds. A name outside it would leave the
+    real field out of the integrators' restore points (a misspelling, say), so each is a
+    problem, with the closest registered name as a hint. Empty when the declaration is fine.
+    """
+    if isinstance(declared, str) or not all(isinstance(n, str) for n in declared):
+        return [f"must be None or a collection of field names (str), got {declared!r}"]
+    out = []
+    for name in sorted(set(declared) - set(known)):
+        close = difflib.get_close_matches(name, sorted(known), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        out.append(f"names {name!r}, which no package registered in the State{hint}")
+    return out
 
 
 class Physics:
