@@ -558,13 +558,11 @@ class SPH(Physics):
         base, cand = cached[2:]
         if cand is None:
             return base
-        k, i, g, c, g2 = cand
-        x = lay.gather(HFN.position)
-        d1 = np.einsum("ka,ka->k", x[i] - x[g], x[i] - x[g])
-        d2 = np.einsum("ka,ka->k", x[c] - x[g2], x[c] - x[g2])
-        ok = np.abs(d1 - d2) <= 1e-10 * np.maximum(d1, 1e-300)
-        flags = base.copy()
-        flags[k[ok]] = 0
+        from ..._kernels import _ghost_pairs
+
+        flags = np.empty_like(base)
+        _ghost_pairs.ghost_pair_flags(base, *cand, np.ascontiguousarray(lay.gather(HFN.position)),
+                                      flags)
         return flags
 
     def _image_pairs(self, lay, pi, pj):
@@ -572,28 +570,22 @@ class SPH(Physics):
 
         ``flags`` (read-only int8 per pair) is 1 on every ghost pair; ``candidates`` is
         ``(k, i, g, c, g')`` for the ghost pairs k = (i, g) whose image pair (c, g') is in
-        the pair list, or None. Every pass over all pairs but one (the ghost test of pj)
-        runs over the ghost pairs only.
+        the pair list, or None. The matching is one compiled pass over the pairs and the
+        ghosts (``spheral._kernels._ghost_pairs.image_pairs``, hash tables).
         """
+        from ..._kernels import _ghost_pairs
+
         n = lay.n_total
-        internal = np.zeros(n, dtype=bool)
+        internal = np.zeros(n, dtype=np.uint8)
         for k, nl, s, ni in lay.segments():
-            internal[s:s + ni] = True
-        if lay.single:                                # the ghost pairs (pi is internal)
-            gk = np.flatnonzero(pj >= lay.lists[0].n_internal)
-        else:
-            gk = np.flatnonzero(~internal[pj])
-        flags = np.zeros(pi.shape[0], dtype=np.int8)
-        flags[gk] = 1
-        flags.setflags(write=False)
-        if len(self.boundaries) > 62:   # boundary sets are bit masks of an int64
-            return flags, None
+            internal[s:s + ni] = 1
         # internal root and set of boundaries (bit mask) of every ghost, in flat numbering;
         # boundaries are applied in order, so a later one images earlier ghosts (ghosts of
-        # ghosts at edges and corners)
+        # ghosts at edges and corners). Boundary sets are bit masks of an int64: with more
+        # than 62 boundaries no ghost gets a set, and every ghost pair takes the local split.
         root = np.arange(n, dtype=np.int64)
         walls = np.zeros(n, dtype=np.int64)
-        for bi, bnd in enumerate(self.boundaries):
+        for bi, bnd in enumerate(self.boundaries if len(self.boundaries) <= 62 else ()):
             for _, nl, s, ni in lay.segments():
                 if nl not in getattr(bnd, "node_lists", ()):
                     continue
@@ -601,32 +593,10 @@ class SPH(Physics):
                 cs = np.asarray(bnd.control_nodes(nl), dtype=np.int64) + s
                 root[gs] = root[cs]
                 walls[gs] = walls[cs] | (1 << bi)
-        gi, gj = pi[gk], pj[gk]
-        walled = walls[gj] != 0
-        k = gk[walled]
-        if k.size == 0:
-            return flags, None
-        i, g = gi[walled], gj[walled]
-        # g' = the ghost of i through the same boundaries; the boundary sets get compact
-        # ids so that (set, root) fits one int64 key
-        gh = np.flatnonzero(walls != 0)
-        sets, set_id = np.unique(walls[gh], return_inverse=True)
-        c = root[g]
-        through = np.searchsorted(sets, walls[g])
-        gkey = set_id.astype(np.int64) * n + root[gh]
-        order = np.argsort(gkey, kind="stable")
-        gkey, gh = gkey[order], gh[order]
-        want = through * n + i
-        at = np.clip(np.searchsorted(gkey, want), 0, max(gkey.size - 1, 0))
-        g2 = gh[at]
-        ok = (gkey[at] == want) & internal[c]
-        k, i, g, c, g2 = k[ok], i[ok], g[ok], c[ok], g2[ok]
-        # the image pair (c, g') must be in the list (among the ghost pairs); the caller
-        # checks that it has the same separation
-        pkey = np.sort(gi * n + gj)
-        q = c * n + g2
-        ok = pkey[np.clip(np.searchsorted(pkey, q), 0, pkey.size - 1)] == q
-        return flags, (k[ok], i[ok], g[ok], c[ok], g2[ok])
+        flags = np.empty(pi.shape[0], dtype=np.int8)
+        cand = _ghost_pairs.image_pairs(pi, pj, internal, root, walls, flags)
+        flags.setflags(write=False)
+        return flags, (cand if cand[0].size else None)
 
     def finalize_derivatives(self, t, dt, db, state, derivs):
         """Copy boundary values into the ghosts of the hydro acceleration and energy rate.
