@@ -34,7 +34,7 @@ from .base import Option, Problem, Scene, norms
 from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
                             make_integrator, make_kernel, make_viscosity, reflecting, start_up)
 
-__all__ = ["Noh", "noh_density"]
+__all__ = ["Noh", "noh_density", "noh_post_shock"]
 
 _DIMS = {"planar": 1, "cylindrical": 2, "spherical": 3}
 
@@ -46,6 +46,24 @@ def noh_density(r, t, dim, gamma=5.0 / 3.0, rho0=1.0):
     inside = rho0 * ((gamma + 1.0) / (gamma - 1.0)) ** dim
     outside = rho0 * (1.0 + t / np.maximum(r, 1e-300)) ** (dim - 1)
     return np.where(r < rs, inside, outside)
+
+
+def noh_post_shock(nodes, t, gamma=5.0 / 3.0, inner=0.4, outer=0.8):
+    """Means over the nodes between ``inner`` and ``outer`` times the exact shock radius.
+
+    Returns ``{"rho", "eps", "vr", "count"}``: mass density, specific thermal energy and
+    radial velocity averaged over the nodes with ``inner r_s < r < outer r_s``, r_s =
+    (gamma - 1) t / 2, away from both the wall-heated core and the shock front. Behind the
+    shock the exact values are rho ((gamma + 1)/(gamma - 1))^d, eps 1/2 and vr 0.
+    """
+    x = nodes.position.values
+    r = np.linalg.norm(x, axis=1)
+    rs = 0.5 * (gamma - 1.0) * t
+    sel = (r > inner * rs) & (r < outer * rs)
+    vr = np.einsum("ka,ka->k", nodes.velocity.values[sel], x[sel]) / r[sel]
+    return {"rho": float(np.mean(nodes.mass_density[:][sel])),
+            "eps": float(np.mean(nodes.specific_thermal_energy[:][sel])),
+            "vr": float(np.mean(vr)), "count": int(np.count_nonzero(sel))}
 
 
 class Noh(Scene):

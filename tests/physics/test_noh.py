@@ -6,7 +6,7 @@ import functools
 import numpy as np
 import pytest
 
-from spheral.scenes.noh import Noh
+from spheral.scenes.noh import Noh, noh_post_shock
 
 from _sph_helpers import explicit_integrators, run, scene
 
@@ -164,14 +164,8 @@ def _post_shock(geometry, n, t=0.6):
     nodes = problem.db.node_lists[0]
     E0 = _energy(nodes)
     run(problem)
-    x = nodes.position.values
-    r = np.linalg.norm(x, axis=1)
-    rs = t / 3.0
-    sel = (r > 0.4 * rs) & (r < 0.8 * rs)
-    vr = np.einsum("ka,ka->k", nodes.velocity.values, x) / r
-    return {"drift": _energy(nodes) / E0 - 1.0, "rho": float(np.mean(nodes.mass_density[sel])),
-            "eps": float(np.mean(nodes.specific_thermal_energy[sel])),
-            "vr": float(np.mean(vr[sel]))}
+    out = noh_post_shock(nodes, t)
+    return {"drift": _energy(nodes) / E0 - 1.0, **out}
 
 
 def _post_shock_density(geometry, n, t=0.6):
