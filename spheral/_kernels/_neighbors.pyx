@@ -65,7 +65,9 @@ processors that have it, picked at import (``select_simd``); every path compares
 same rounded numbers, so the pairs do not depend on the path. In 1D the forward neighbour cell follows
 each cell in sorted order, so a node's candidates are the records after it
 (``_sweep_1d``). Other cell pairs take the general loop (``_block_general``) with the
-exact anisotropic test and the ghost-ghost rule.
+exact anisotropic test and the ghost-ghost rule, except that two cells holding ghosts only
+(and a ghost-only cell with itself) are skipped when ghost-ghost pairs are not wanted: the
+bands of ghosts behind walls are mostly such cells.
 
 Output
 ------
@@ -89,7 +91,7 @@ from libc.stdint cimport int64_t, uint32_t, uint64_t, uint8_t
 from spheral._kernels._neighbors_util cimport (
     now_seconds, morton_encode, morton_decode, radix_sort, support2, RADIX_SIZE, prefetch_w)
 from spheral._kernels._neighbors_cells cimport (
-    LEVEL_SHIFT, FLAG_ANISO, FLAG_GHOST, Scratch, scratch_get, scratch_free, scratch_bytes,
+    LEVEL_SHIFT, FLAG_ANISO, FLAG_GHOST, FLAG_INTERNAL, Scratch, scratch_get, scratch_free, scratch_bytes,
     Node, node_okey, node_flag, Cells, Probes, cell_at, Grid, make_grid, make_keys, cell_box,
     Sorted, sort_dense, sort_radix, BOX_FACTOR, LEV_BOX, LEV_HASH, MAX_LEVELS,
     W_R2F, W_E2F, W_FLF, W_KEYF, W_PERM, W_NODES, W_HS, W_E2S, W_CSTART, W_SCR, W_LST,
@@ -542,6 +544,8 @@ cdef struct Hood:
     double reach          # largest support of the cell and its upper layer (inflated)
     int64_t bend[HOOD_BINS]   # end of each bin (absolute index)
     Hood* up              # staging area of the upper layer (unbinned)
+    int ghosts_only_internal  # some cell came in with ghosts on both sides of the pair:
+                              # the ghost nodes of the cell then pair with internal ones only
 
 
 cdef inline void _hood_add(Hood* B, const Search* S, int64_t s, int64_t e) noexcept nogil:
@@ -636,7 +640,7 @@ cdef int _hood_pairs(Search* S, const Hood* B, int64_t a0, int64_t a1, int own) 
     cdef int64_t* lst = S.lst
     cdef int64_t a, bs, nb, k, m, t, ka, kb, i, j, N = S.N, bk, w, hi
     cdef double xa, ya, za, r2a, rb, dx, dy, dz
-    cdef int dim = S.dim
+    cdef int dim = S.dim, ghost_a
     cdef Sink* K = S.sink
     cdef uint32_t* pool = K.pool
     cdef int64_t* tail = K.tail
@@ -649,6 +653,7 @@ cdef int _hood_pairs(Search* S, const Hood* B, int64_t a0, int64_t a1, int own) 
         za = S.nd[a].z
         r2a = S.nd[a].r2
         ka = node_okey(S.nd[a].key)
+        ghost_a = B.ghosts_only_internal and ka >= N
         bs = a - a0 + 1 if own else 0
         # upper-layer nodes above the reach of every support involved cannot pair with a
         hi = B.bend[_hood_bin(B, za + B.reach)] if B.nflat < B.n else B.n
@@ -673,6 +678,8 @@ cdef int _hood_pairs(Search* S, const Hood* B, int64_t a0, int64_t a1, int own) 
         # otherwise alias them and force reloads every pair)
         for t in range(m):
             kb = okey[bs + lst[t]]
+            if ghost_a and kb >= N:
+                continue                # a ghost-ghost pair, not wanted
             i = ka if ka < kb else kb
             j = ka + kb - i
             i = i - N if i >= N else i
@@ -695,9 +702,18 @@ cdef int _hood_pairs(Search* S, const Hood* B, int64_t a0, int64_t a1, int own) 
 
 
 cdef inline int _pair_fast(const Search* S, const Cells* C, int64_t ca, int64_t cb) noexcept nogil:
-    # whether the pairs between cells ca and cb can take the isotropic fast path
+    # whether the pairs between cells ca and cb can take the isotropic fast path: 0 no
+    # (an anisotropic node), 1 yes, 2 yes with the ghost-ghost pairs dropped at hand-off
     cdef int fa = C.flag[ca], fb = C.flag[cb]
-    return not (((fa | fb) & FLAG_ANISO) or ((fa & fb & FLAG_GHOST) and not S.ghost_pairs))
+    if (fa | fb) & FLAG_ANISO:
+        return 0
+    return 2 if (fa & fb & FLAG_GHOST) and not S.ghost_pairs else 1
+
+
+cdef inline int _pair_none(const Search* S, const Cells* C, int64_t ca, int64_t cb) noexcept nogil:
+    # whether cells ca and cb (or a cell with itself) cannot hold a wanted pair: both hold
+    # ghosts only and ghost-ghost pairs are not wanted
+    return not S.ghost_pairs and not ((C.flag[ca] | C.flag[cb]) & FLAG_INTERNAL)
 
 
 cdef inline int _visit(Search* S, const Cells* C, Hood* B, int64_t ca, int64_t cb,
@@ -717,9 +733,12 @@ cdef inline int _visit(Search* S, const Cells* C, Hood* B, int64_t ca, int64_t c
         if t > 0.0:
             d2 += t * t
     m = C.r2max[ca] if C.r2max[ca] > C.r2max[cb] else C.r2max[cb]
-    if d2 > m * PRUNE_SLACK:
+    if d2 > m * PRUNE_SLACK or _pair_none(S, C, ca, cb):
         return 0
-    if _pair_fast(S, C, ca, cb):
+    q = _pair_fast(S, C, ca, cb)
+    if q:
+        if q == 2:
+            B.ghosts_only_internal = 1
         if upper:
             _hood_add_near(B.up, S, C.start[cb], C.start[cb + 1], alo, ahi, C.r2max[ca])
             if C.r2max[cb] > B.r2up:
@@ -768,9 +787,14 @@ cdef void _search(Search* S, Hood* B, const Grid* G, const Cells* C, const int64
         if dim == 3:
             B.top = ahi[2]
             B.bscale = HOOD_BINS * G.inv_s[lev]
+        B.ghosts_only_internal = 0
         own = _pair_fast(S, C, c, c)
         if own:
+            if own == 2:
+                B.ghosts_only_internal = 1
             _hood_add(B, S, C.start[c], C.start[c + 1])
+        elif _pair_none(S, C, c, c):
+            pass
         elif _block_general(S, C.start[c], C.start[c + 1], C.start[c], C.start[c + 1], 1,
                             alo, ahi, C.r2max[c]):
             break

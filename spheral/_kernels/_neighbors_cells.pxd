@@ -58,6 +58,7 @@ cdef enum:
     MAX_LEVELS = 24
     FLAG_ANISO = 1
     FLAG_GHOST = 2
+    FLAG_INTERNAL = 4     # cell flags only: the cell holds an internal node
     FLAG_SHIFT = 56       # flags sit above the owner key in Node.key
     # a level gets a box table when its occupied box has at most
     # BOX_FACTOR * (its cells) + BOX_SLACK cells (4 bytes each)
@@ -375,10 +376,11 @@ cdef inline void node_put(Node* n, const double[:, ::1] x, int dim, int64_t f, d
 
 cdef inline void cell_summary(Sorted* T, int64_t c, int64_t s, int64_t e) noexcept nogil:
     cdef int64_t p
-    cdef int fl = 0
+    cdef int fl = 0, nf
     cdef double r2 = 0.0
     for p in range(s, e):
-        fl |= node_flag(T.nd[p].key)
+        nf = node_flag(T.nd[p].key)
+        fl |= nf | (0 if nf & FLAG_GHOST else FLAG_INTERNAL)
         if T.nd[p].r2 > r2:
             r2 = T.nd[p].r2
     T.cflag[c] = <uint8_t>fl

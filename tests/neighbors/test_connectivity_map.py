@@ -66,6 +66,34 @@ def test_pairs_match_bruteforce_and_ghost_rule(dim, rng):
     assert np.array_equal(np.lexsort((gj, gi)), np.arange(gi.size))
 
 
+def test_ghost_bands_behind_a_wall_match_bruteforce(dim, rng):
+    """Ghosts in a band behind a wall, as boundaries make them: cells of ghosts only (whose
+    pairs among themselves are skipped), cells holding both kinds (ghost-ghost pairs dropped
+    as they are found) and cells of internal nodes only, over several h levels."""
+    n_int = {1: 400, 2: 900, 3: 1500}[dim]
+    nl = sph.NodeList("gas", n=n_int, dim=dim)
+    x = rng.random((n_int, dim))
+    h = 0.03 * (1.0 + 3.0 * x[:, 0] ** 2) * (0.5 + rng.random(n_int))   # h grows 4x along x
+    band = np.flatnonzero(x[:, 0] < 0.35)
+    nl.set_ghost_count(band.size)
+    xg = x[band].copy()
+    xg[:, 0] *= -1.0                                            # mirrored through x = 0
+    nl.position.all_values[:] = np.concatenate([x, xg])
+    nl.H.all_values[:] = isotropic_H(np.concatenate([h, h[band]]), dim)
+    db = sph.DataBase([nl])
+    x, H, ext, ghost = _all(db)
+    bi, bj = brute_pairs(x, H, ext)
+    i, j = db.update_connectivity_map().pairs()
+    want = {p for p in as_set(bi, bj) if not (ghost[p[0]] and ghost[p[1]])}
+    assert as_set(i, j) == want
+    assert np.array_equal(np.lexsort((j, i)), np.arange(i.size))
+    gi, gj = db.update_connectivity_map(ghost=True).pairs()
+    assert as_set(gi, gj) == as_set(bi, bj)
+    keep = ~(ghost[gi] & ghost[gj])
+    assert (~keep).sum() > 100                                  # ghost-ghost pairs exist
+    assert np.array_equal(gi[keep], i) and np.array_equal(gj[keep], j)
+
+
 def test_csr_rows_sorted_symmetric_and_ghost_rows(dim, rng):
     db = _two_lists(rng, dim, ghosts=(25, 15))
     cm = db.update_connectivity_map()
