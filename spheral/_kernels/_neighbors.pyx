@@ -676,10 +676,16 @@ cdef int _hood_pairs(Search* S, const Hood* B, int64_t a0, int64_t a1, int own) 
                 m += sc[k] <= 0.0
         # sink_push with the sink's fields held in locals (stores to the pool could
         # otherwise alias them and force reloads every pair)
+        if ghost_a:
+            # a ghost node of a cell that came in with ghosts on both sides: keep its
+            # internal partners only (ghost-ghost pairs are not wanted)
+            k = 0
+            for t in range(m):
+                lst[k] = lst[t]
+                k += okey[bs + lst[t]] < N
+            m = k
         for t in range(m):
             kb = okey[bs + lst[t]]
-            if ghost_a and kb >= N:
-                continue                # a ghost-ghost pair, not wanted
             i = ka if ka < kb else kb
             j = ka + kb - i
             i = i - N if i >= N else i
