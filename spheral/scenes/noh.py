@@ -20,12 +20,14 @@ nodes, without boundaries), against which the walls can be checked.
 Spheral's tests/functional/Hydro/Noh/Noh-spherical-3d.py uses the quintic B-spline with
 2.01 nodes per h, h_max 0.5 and 50 nodes per unit length, and asserts only energy
 conservation (1e-10); its Noh-cylindrical-2d.py uses Wendland C4 with 4.01 nodes per h.
-SPH converges at first order here: the shock runs ahead of the
-exact radius by about one initial lattice spacing, and the mean shocked density over
-0.4-0.8 of the shock radius at t = 0.6 is 8.7% low in 2D at n = 40 and, in 3D,
--47%, -40%, -29%, -21%, -15% at n = 12, 16, 24, 32, 48 (64 - rho near 445/n;
-behind the shock the gas is at rest with nearly the exact specific thermal energy; 2.01
-nodes per h is further off at a given n: -40% at n = 24).
+SPH converges at first order here: the shock runs ahead of the exact radius by about 0.9
+initial lattice spacings (a lead taken while it forms at the walls), so in 2D and 3D it
+meets upstream gas less compressed than the exact solution's, and the mean shocked density
+over 0.4-0.8 of the shock radius at t = 0.6 is low by about 350/n percent in 2D (-8.7% at
+n = 40) and 700/n percent in 3D (-29% at n = 24, -8.8% at n = 80); behind the shock the gas is at
+rest with nearly the exact specific thermal energy, and 2.01 nodes per h is further off
+at a given n (-41% at n = 24). ``benchmarks/bench_noh.py`` measures the error against run
+time per resolution.
 """
 
 import numpy as np

@@ -183,16 +183,20 @@ def test_noh_cylindrical_post_shock_density():
 
 
 # 3D post-shock density, mean over 0.4 r_s < r < 0.8 r_s at t = 0.6 (octant, default scene:
-# quintic B-spline, n_per_h 1.35, limited Monaghan-Gingold Cl 3 Cq 4.5), exact 64:
-#   n       12      16      24      32      48
-#   rho     34.06   38.22   45.75   50.26   54.73
-#   error   -46.8%  -40.3%  -28.5%  -21.5%  -14.5%   (n * (64 - rho): 359 412 438 440 445)
-#   eps     0.592   0.606   0.568   0.543   0.526    (exact 0.5; mean radial velocity < 0.03)
-# The shock (radial velocity -1/2) leads r_s = 0.2 by 0.85-0.90 initial lattice spacings at
-# every n, so the deficit falls as 1/n: 10% needs n of about 70. The 2D run has the same
-# lead (n = 24: shock at 0.235 in 2D, 0.236 in 3D) and half the deficit (-15.5% at n = 24,
-# -8.7% at n = 40). The whole ball gives the octant's deficit (n = 12: -47.9%), and
-# Spheral's 3D settings (n_per_h 2.01, h_max 0.5) are further off: -39.6% at n = 24.
+# quintic B-spline, n_per_h 1.35, limited Monaghan-Gingold Cl 3 Cq 4.5), exact 64, from
+# python benchmarks/bench_noh.py --n 12 16 24 32 48 64 80:
+#   n       12      16      24      32      48      64      80
+#   rho     33.35   37.49   45.46   50.25   54.74   57.03   58.38
+#   error   -47.9%  -41.4%  -29.0%  -21.5%  -14.5%  -10.9%  -8.8%
+#   n (64 - rho)    368     424     445     440     444     446     450
+#   eps     0.587   0.617   0.570   0.542   0.526   0.518   0.514   (exact 0.5; |vr| < 0.03)
+# The shock (radial velocity -1/2) leads r_s = 0.2 by 0.83-0.92 initial lattice spacings at
+# every n -- a lead it takes while it forms at the walls (0.37 spacings at t = 0.05, 0.7 at
+# t = 0.1, then constant; n = 16) -- so it meets upstream gas that is less compressed than
+# the exact (1 + t/r)^2, and the deficit falls as 1/n: 10% is first met at n = 80. The 2D
+# run has the same lead and half the deficit (-18.9%, -8.7%, -4.0% at n = 20, 40, 80). The
+# whole ball gives the octant's value (n = 12: 33.35), and Spheral's 3D setting of 2.01
+# nodes per h is further off (-40.7% at n = 24).
 
 
 @pytest.mark.slow
@@ -201,15 +205,15 @@ def test_noh_spherical_post_shock_density():
 
     Energy must be conserved; the density criterion is an expected failure at this
     resolution: SPH's post-shock deficit in 3D closes at first order in the lattice
-    spacing (-47%, -40%, -29%, -22%, -15% at n = 12, 16, 24, 32, 48; see the table
-    above), and the measured value is reported.
+    spacing (-48%, -41%, -29%, -22%, -15%, -11%, -9% at n = 12, 16, 24, 32, 48, 64, 80;
+    see the table above), and the measured value is reported.
     """
     drift, rho = _post_shock_density("spherical", 24)
     print("spherical n=24 post-shock density", rho)
     assert abs(drift) < 1e-10
     if abs(rho / 64.0 - 1.0) >= 0.10:
         pytest.xfail(f"post-shock density {rho:.2f} at n = 24 ({100 * (rho / 64 - 1):+.1f}%); "
-                     "first order in 1/n: -40% at n = 16, -15% at n = 48, 10% near n = 70")
+                     "first order in 1/n: -41% at n = 16, -15% at n = 48, -8.8% at n = 80")
 
 
 @pytest.mark.slow
