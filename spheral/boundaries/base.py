@@ -49,22 +49,22 @@ def support_radius(H, kernel_extent):
         :math:`R_i = \\eta / \\sigma_{min}(H_i)`, so :math:`|H_i r| \\le \\eta` implies
         :math:`|r| \\le R_i` (for isotropic :math:`H = I/h`, :math:`R = \\eta h`).
     """
+    from .._kernels import _support
+
     H = np.asarray(H, dtype=np.float64)
     n, dim = H.shape[0], H.shape[1]
     if n == 0:
         return np.zeros(0)
-    Hf = H.reshape(n, dim * dim)
-    d0 = Hf[:, 0]
-    # isotropic, H = d0 I: the test H - d0 I == 0 taken one component at a time (finite
-    # d0, off-diagonals 0, diagonal equal to d0), without the (n, dim, dim) temporaries
-    iso = np.isfinite(d0)
-    for k in range(1, dim * dim):
-        iso &= Hf[:, k] == (d0 if k % (dim + 1) == 0 else 0.0)
-    smin = np.abs(d0)
-    if not iso.all():
-        smin[~iso] = np.linalg.svd(H[~iso], compute_uv=False)[:, -1]
+    # isotropic rows, H = d I with d finite: R = extent / |d|, in one compiled pass that
+    # flags the other rows, whose smallest singular value comes from an SVD
+    R = np.empty(n)
+    aniso = np.empty(n, dtype=np.uint8)
+    Hf = np.ascontiguousarray(H.reshape(n, dim * dim))
     with np.errstate(divide="ignore"):
-        return kernel_extent / smin
+        if _support.isotropic_radii(Hf, float(kernel_extent), R, aniso):
+            rows = aniso.view(bool)
+            R[rows] = kernel_extent / np.linalg.svd(H[rows], compute_uv=False)[:, -1]
+    return R
 
 
 class _Plane:

@@ -207,3 +207,27 @@ def test_dimension_mismatch(rng):
     b = ReflectingBoundary((0.0, 0.0), (1.0, 0.0))
     with pytest.raises(sph.BoundaryError, match="2D"):
         b.set_ghost_nodes(sph.DataBase([_nodes(3, rng)]))
+
+
+def test_support_radius_matches_singular_values(dim, rng):
+    """The compiled isotropic pass and the SVD of the other rows against a numpy reference
+    (extent over the smallest singular value), bit for bit: isotropic rows of either sign,
+    rotated and stretched tensors, a zero H (unbounded support) and a matrix that is
+    diagonal but not a multiple of the identity."""
+    n = 200
+    h = rng.uniform(0.01, 0.2, n)
+    H = np.eye(dim)[None] / h[:, None, None]
+    H[::7] *= -1.0
+    if dim > 1:
+        A = rng.normal(size=(n // 4, dim, dim))
+        H[1::4] = np.einsum("kab,kcb->kac", A, A) + 0.1 * np.eye(dim)
+        H[2, 0, 0] *= 1.5
+    H[3] = 0.0
+    iso = np.all(H == H[:, :1, :1] * np.eye(dim)[None], axis=(1, 2))
+    with np.errstate(divide="ignore"):
+        ref = 2.0 / np.linalg.svd(H, compute_uv=False)[:, -1]
+        ref = np.where(iso, 2.0 / np.abs(H[:, 0, 0]), ref)
+    got = support_radius(H, 2.0)
+    assert np.array_equal(got, ref)
+    assert np.isinf(got[3])
+    assert support_radius(np.zeros((0, dim, dim)), 2.0).shape == (0,)

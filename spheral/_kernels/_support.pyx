@@ -1,0 +1,58 @@
+# Kernel support radii of nodes for the boundaries' ghost bands.
+#
+# R_i = extent / sigma_min(H_i) bounds every point node i's kernel reaches. For an isotropic
+# H = d I the smallest singular value is |d|; isotropic_radii() forms R for those rows in one
+# pass and flags the others, whose smallest singular value the caller takes from an SVD.
+
+from libc.math cimport fabs, isfinite
+from libc.stdint cimport uint8_t
+
+
+def isotropic_radii(const double[:, ::1] H, double extent, double[::1] R, uint8_t[::1] aniso):
+    """``R[i] = extent / |H[i, 0]|`` where row i of the flattened ``H`` is d I (d finite).
+
+    Parameters
+    ----------
+    H : float64 array (n, dim * dim)
+        Flattened inverse smoothing tensors.
+    extent : float
+        Kernel extent in units of h.
+    R : float64 array (n,)
+        Output radii (left unset on the anisotropic rows; inf where d is 0).
+    aniso : uint8 array (n,)
+        Output: 1 on the rows that are not a finite multiple of the identity.
+
+    Returns
+    -------
+    int
+        The number of anisotropic rows.
+    """
+    cdef Py_ssize_t n = H.shape[0], m = H.shape[1], i, dim = 1, count = 0
+    cdef double d
+    cdef bint iso
+    if R.shape[0] != n or aniso.shape[0] != n:
+        raise ValueError("R and aniso must have one entry per row of H")
+    if m == 4:
+        dim = 2
+    elif m == 9:
+        dim = 3
+    elif m != 1:
+        raise ValueError("H must have 1, 4 or 9 columns (dim * dim, dim 1 to 3)")
+    with nogil:
+        for i in range(n):
+            d = H[i, 0]
+            if dim == 1:
+                iso = isfinite(d)
+            elif dim == 2:
+                iso = isfinite(d) and H[i, 1] == 0.0 and H[i, 2] == 0.0 and H[i, 3] == d
+            else:
+                iso = (isfinite(d) and H[i, 1] == 0.0 and H[i, 2] == 0.0 and H[i, 3] == 0.0
+                       and H[i, 4] == d and H[i, 5] == 0.0 and H[i, 6] == 0.0
+                       and H[i, 7] == 0.0 and H[i, 8] == d)
+            if iso:
+                aniso[i] = 0
+                R[i] = extent / fabs(d)
+            else:
+                aniso[i] = 1
+                count += 1
+    return count
