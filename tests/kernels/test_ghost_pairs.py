@@ -171,20 +171,7 @@ def test_hydro_flags_match_reference(case):
     lay = Layout(db, db.update_connectivity_map())
     pi, pj = lay.pairs()
 
-    n_tot = lay.n_total
-    internal = np.zeros(n_tot, dtype=np.uint8)
-    for _, nl, s, ni in lay.segments():
-        internal[s:s + ni] = 1
-    root = np.arange(n_tot, dtype=np.int64)
-    wmask = np.zeros(n_tot, dtype=np.int64)
-    for bi, b in enumerate(walls):
-        for _, nl, s, ni in lay.segments():
-            if nl not in b.node_lists:
-                continue
-            gs = np.asarray(b.ghost_nodes(nl), dtype=np.int64) + s
-            cs = np.asarray(b.control_nodes(nl), dtype=np.int64) + s
-            root[gs] = root[cs]
-            wmask[gs] = wmask[cs] | (1 << bi)
+    internal, root, wmask = hydro._ghost_sets(lay)
     assert len(set(wmask[wmask != 0].tolist())) >= (7 if dim == 3 else 3)
     rflags, rcand = ref_image_pairs(pi, pj, internal, root, wmask)
     assert rcand[0].size > 0

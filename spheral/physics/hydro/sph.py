@@ -571,18 +571,28 @@ class SPH(Physics):
         ``flags`` (read-only int8 per pair) is 1 on every ghost pair; ``candidates`` is
         ``(k, i, g, c, g')`` for the ghost pairs k = (i, g) whose image pair (c, g') is in
         the pair list, or None. The matching is one compiled pass over the pairs and the
-        ghosts (``spheral._kernels._ghost_pairs.image_pairs``, hash tables).
+        ghosts (``spheral._kernels._ghost_pairs.image_pairs``).
         """
         from ..._kernels import _ghost_pairs
 
+        flags = np.empty(pi.shape[0], dtype=np.int8)
+        cand = _ghost_pairs.image_pairs(pi, pj, *self._ghost_sets(lay), flags)
+        flags.setflags(write=False)
+        return flags, (cand if cand[0].size else None)
+
+    def _ghost_sets(self, lay):
+        """``(internal, root, walls)`` over the layout's flat numbering: 1 (uint8) for the
+        internal nodes, the internal node each node images (itself when internal), and the
+        bit mask of the boundaries it images through (0 for internal nodes).
+
+        Boundaries are applied in order, so a later one images earlier ghosts (ghosts of
+        ghosts at edges and corners). Boundary sets are bit masks of an int64: with more
+        than 62 boundaries no ghost gets a set, and every ghost pair takes the local split.
+        """
         n = lay.n_total
         internal = np.zeros(n, dtype=np.uint8)
         for k, nl, s, ni in lay.segments():
             internal[s:s + ni] = 1
-        # internal root and set of boundaries (bit mask) of every ghost, in flat numbering;
-        # boundaries are applied in order, so a later one images earlier ghosts (ghosts of
-        # ghosts at edges and corners). Boundary sets are bit masks of an int64: with more
-        # than 62 boundaries no ghost gets a set, and every ghost pair takes the local split.
         root = np.arange(n, dtype=np.int64)
         walls = np.zeros(n, dtype=np.int64)
         for bi, bnd in enumerate(self.boundaries if len(self.boundaries) <= 62 else ()):
@@ -593,10 +603,7 @@ class SPH(Physics):
                 cs = np.asarray(bnd.control_nodes(nl), dtype=np.int64) + s
                 root[gs] = root[cs]
                 walls[gs] = walls[cs] | (1 << bi)
-        flags = np.empty(pi.shape[0], dtype=np.int8)
-        cand = _ghost_pairs.image_pairs(pi, pj, internal, root, walls, flags)
-        flags.setflags(write=False)
-        return flags, (cand if cand[0].size else None)
+        return internal, root, walls
 
     def finalize_derivatives(self, t, dt, db, state, derivs):
         """Copy boundary values into the ghosts of the hydro acceleration and energy rate.
