@@ -14,7 +14,6 @@
 
 import numpy as np
 
-cimport cython
 from libc.math cimport fabs, fmax
 from libc.stdint cimport int8_t, int64_t, uint8_t, uint64_t
 
@@ -89,13 +88,6 @@ def image_pairs(const int64_t[::1] pi, const int64_t[::1] pj, const uint8_t[::1]
     if root.shape[0] != n or walls.shape[0] != n:
         raise ValueError("internal, root and walls must have one entry per node")
 
-    # the distinct boundary sets (a handful: walls, edges, corners), numbered in order of
-    # first appearance; set_of[a] is the number of ghost a's set, -1 for the others
-    set_of_arr = np.full(n, -1, dtype=np.int64)
-    cdef int64_t[::1] set_of = set_of_arr
-    masks_arr = np.zeros(64, dtype=np.int64)
-    cdef int64_t[::1] masks = masks_arr
-    cdef Py_ssize_t last = 0
     # the ghost pairs' indices and keys i * n + j, sorted (the connectivity map's order
     # gives them sorted; any other order is sorted here); the arrays take the pair count
     # of address space, of which only the ghost pairs' part is touched
@@ -118,6 +110,14 @@ def image_pairs(const int64_t[::1] pi, const int64_t[::1] pj, const uint8_t[::1]
     if not ordered:
         pkeys_arr = np.sort(pkeys_arr)
     gk, pkeys = gk_arr, pkeys_arr
+
+    # the distinct boundary sets (a handful: walls, edges, corners), numbered in order of
+    # first appearance; set_of[a] is the number of ghost a's set, -1 for the others
+    set_of_arr = np.full(n, -1, dtype=np.int64)
+    cdef int64_t[::1] set_of = set_of_arr
+    masks_arr = np.zeros(64, dtype=np.int64)
+    cdef int64_t[::1] masks = masks_arr
+    cdef Py_ssize_t last = 0
     for a in range(n):
         if walls[a] == 0:
             continue
@@ -156,7 +156,8 @@ def image_pairs(const int64_t[::1] pi, const int64_t[::1] pj, const uint8_t[::1]
     cdef int64_t[::1] gkeys = gkeys_arr, gvals = gvals_arr
     cdef uint64_t gmask = gsize - 1
     k_arr, i_arr, g_arr, c_arr, g2_arr = (np.empty(count, dtype=np.int64) for _ in range(5))
-    cdef int64_t[::1] ok = k_arr, oi = i_arr, og = g_arr, oc = c_arr, og2 = g2_arr
+    cdef int64_t[::1] out_k = k_arr, out_i = i_arr, out_g = g_arr, out_c = c_arr
+    cdef int64_t[::1] out_g2 = g2_arr
     cdef int64_t i, g, c, g2
     with nogil:
         for a in range(n):
@@ -183,11 +184,11 @@ def image_pairs(const int64_t[::1] pi, const int64_t[::1] pj, const uint8_t[::1]
             # is (c, g2) a ghost pair? (c is near i, so the searches stay in cache)
             if not _contains(&pkeys[row[c]], row[c + 1] - row[c], c * n64 + g2):
                 continue
-            ok[ncand] = k
-            oi[ncand] = i
-            og[ncand] = g
-            oc[ncand] = c
-            og2[ncand] = g2
+            out_k[ncand] = k
+            out_i[ncand] = i
+            out_g[ncand] = g
+            out_c[ncand] = c
+            out_g2[ncand] = g2
             ncand += 1
     return k_arr[:ncand], i_arr[:ncand], g_arr[:ncand], c_arr[:ncand], g2_arr[:ncand]
 
