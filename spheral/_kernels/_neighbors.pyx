@@ -53,8 +53,7 @@ them: one entry per read for box tables, 1.5-2.5 on average for hashed ones.
 Pair search
 -----------
 A cell pair farther apart than any support in it is skipped. For each cell, the nodes of
-the neighbour cells whose pairs with it take the fast path (all isotropic, no unwanted
-ghost-ghost pair) are copied into one contiguous *neighbourhood* (struct-of-arrays),
+the neighbour cells whose pairs with it take the fast path (all isotropic) are copied into one contiguous *neighbourhood* (struct-of-arrays),
 keeping only nodes within reach of the cell's box; the cell's own nodes come first, the
 3D upper layer last in bins of z (``Hood``). Each node of the cell then runs one
 vectorisable loop computing ``r^2 - max(R_a^2, R_b^2)`` over its contiguous run of
@@ -65,9 +64,10 @@ processors that have it, picked at import (``select_simd``); every path compares
 same rounded numbers, so the pairs do not depend on the path. In 1D the forward neighbour cell follows
 each cell in sorted order, so a node's candidates are the records after it
 (``_sweep_1d``). Other cell pairs take the general loop (``_block_general``) with the
-exact anisotropic test and the ghost-ghost rule, except that two cells holding ghosts only
-(and a ghost-only cell with itself) are skipped when ghost-ghost pairs are not wanted: the
-bands of ghosts behind walls are mostly such cells.
+exact anisotropic test and the ghost-ghost rule. When ghost-ghost pairs are not wanted,
+two cells holding ghosts only (or such a cell with itself) are skipped, and cells with
+ghosts on both sides still take the fast path: a ghost node's accepted candidates then
+lose their ghosts before the hand-off.
 
 Output
 ------
@@ -91,8 +91,8 @@ from libc.stdint cimport int64_t, uint32_t, uint64_t, uint8_t
 from spheral._kernels._neighbors_util cimport (
     now_seconds, morton_encode, morton_decode, radix_sort, support2, RADIX_SIZE, prefetch_w)
 from spheral._kernels._neighbors_cells cimport (
-    LEVEL_SHIFT, FLAG_ANISO, FLAG_GHOST, FLAG_INTERNAL, Scratch, scratch_get, scratch_free, scratch_bytes,
-    Node, node_okey, node_flag, Cells, Probes, cell_at, Grid, make_grid, make_keys, cell_box,
+    LEVEL_SHIFT, FLAG_ANISO, FLAG_GHOST, FLAG_INTERNAL, Scratch, scratch_get, scratch_free,
+    scratch_bytes, Node, node_okey, node_flag, Cells, Probes, cell_at, Grid, make_grid, make_keys, cell_box,
     Sorted, sort_dense, sort_radix, BOX_FACTOR, LEV_BOX, LEV_HASH, MAX_LEVELS,
     W_R2F, W_E2F, W_FLF, W_KEYF, W_PERM, W_NODES, W_HS, W_E2S, W_CSTART, W_SCR, W_LST,
     W_BX, W_BY, W_BZ, W_BR2, W_BK, W_UX, W_UY, W_UZ, W_UR2, W_UK, W_TMP, W_ROWS, W_CHI,
@@ -485,7 +485,7 @@ cdef inline int _emit(Search* S, int64_t ka, int64_t kb) noexcept nogil:
 
 cdef int _block_general(Search* S, int64_t a0, int64_t a1, int64_t b0, int64_t b1, int same,
                         const double* blo, const double* bhi, double r2b_max) noexcept nogil:
-    # Cell pair with an anisotropic node or possible ghost-ghost pairs: the exact test
+    # Cell pair with an anisotropic node (possibly with ghost-ghost pairs): the exact test
     # |H r|^2 <= extent^2 behind the bounding radii, pair by pair; nodes of cell a farther
     # from cell b's box than either support are skipped
     cdef const Node* nd = S.nd
@@ -799,10 +799,9 @@ cdef void _search(Search* S, Hood* B, const Grid* G, const Cells* C, const int64
             if own == 2:
                 B.ghosts_only_internal = 1
             _hood_add(B, S, C.start[c], C.start[c + 1])
-        elif _pair_none(S, C, c, c):
-            pass
-        elif _block_general(S, C.start[c], C.start[c + 1], C.start[c], C.start[c + 1], 1,
-                            alo, ahi, C.r2max[c]):
+        elif not _pair_none(S, C, c, c) and _block_general(
+                S, C.start[c], C.start[c + 1], C.start[c], C.start[c + 1], 1, alo, ahi,
+                C.r2max[c]):
             break
         # forward half of the same-level stencil
         for oz in range(-hz, hz + 1):
