@@ -142,8 +142,8 @@ class ArtificialViscosity(Physics):
         cm : ConnectivityMap, optional
             Default ``db.connectivity_map``.
         """
+        from .._kernels import _sph
         from .hydro._layout import Layout
-        from .smoothing_scale import pair_etas
 
         if not self.needs_gradient:
             return
@@ -154,39 +154,17 @@ class ArtificialViscosity(Physics):
         lay = Layout(db, cm)
         pi, pj = lay.pairs()
         n, dim = lay.n_total, db.dim
-        x = lay.gather(HFN.position)
-        v = lay.gather(HFN.velocity)
-        H = lay.gather(HFN.H)
-        m = lay.gather(HFN.mass)
-        rho = lay.gather(HFN.mass_density)
-        det = np.linalg.det(H) if dim > 1 else H[:, 0, 0]
-        eta_i, eta_j = pair_etas(x, H, pi, pj)
-        r = x[pi] - x[pj]
-        vij = v[pi] - v[pj]
-
-        def grad(idx, eta, sign):
-            # grad W(x_ij, h_k) with respect to x_i for k = idx; sign flips r for node j
-            e = np.einsum("kab,kb->ka", H[idx], sign * r)
-            e2 = np.einsum("kab,kb->ka", H[idx], e)
-            f = kernel.grad_w(eta) * det[idx] / np.where(eta > 0.0, eta, 1.0)
-            return f[:, None] * e2
-
-        gi = grad(pi, eta_i, 1.0)
-        gj = grad(pj, eta_j, -1.0)
-        DvDx = np.zeros((n, dim, dim))
-        M = np.zeros((n, dim, dim))
-        for a in range(dim):
-            for b in range(dim):
-                DvDx[:, a, b] = (np.bincount(pi, weights=-m[pj] * vij[:, a] * gi[:, b], minlength=n)
-                                 + np.bincount(pj, weights=m[pi] * vij[:, a] * gj[:, b], minlength=n))
-                M[:, a, b] = (np.bincount(pi, weights=-m[pj] * r[:, a] * gi[:, b], minlength=n)
-                              + np.bincount(pj, weights=m[pi] * r[:, a] * gj[:, b], minlength=n))
-        nneigh = np.bincount(pi, minlength=n) + np.bincount(pj, minlength=n)
-        detM = np.linalg.det(M)
-        good = (np.abs(detM) > 1.0e-10) & (nneigh > 2 ** dim)
-        out = DvDx / rho[:, None, None]
-        if np.any(good):
-            out[good] = np.einsum("kab,kbc->kac", DvDx[good], np.linalg.inv(M[good]))
+        out = np.empty((n, dim, dim))
+        # one compiled pair pass and node pass (spheral._kernels._sph_gradient); the tests
+        # hold it to a numpy reference of the formula above
+        _sph.velocity_gradient(
+            pi, pj, dim, kernel.kind, kernel.norm,
+            np.ascontiguousarray(lay.gather(HFN.position)),
+            np.ascontiguousarray(lay.gather(HFN.velocity)),
+            np.ascontiguousarray(lay.gather(HFN.H)).reshape(n, dim * dim),
+            np.ascontiguousarray(lay.gather(HFN.mass)),
+            np.ascontiguousarray(lay.gather(HFN.mass_density)),
+            float(2 ** dim), 1.0e-10, out.reshape(n, dim * dim))
         for k, nl, s, ni in lay.segments():
             self._gradient_field(nl).values[...] = out[s:s + ni]
 

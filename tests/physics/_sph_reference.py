@@ -87,3 +87,40 @@ def sph_pairs_reference(kernel, pi, pj, x, v, H, m, rho, P, cs, omega_inv, list_
         np.add.at(out["xsph_dv"], pi, -wx[:, None] * vij)
         np.add.at(out["xsph_dv"], pj, wx[:, None] * vij)
     return out
+
+
+def velocity_gradient_reference(kernel, pi, pj, x, v, H, m, rho, min_neighbors=None,
+                                det_tol=1.0e-10):
+    """The linearly corrected velocity gradient of spheral._kernels._sph.velocity_gradient.
+
+    ``(DvDx)_i = -sum_j m_j v_ij (x) grad W_ij(h_i)``, ``M_i = -sum_j m_j x_ij (x) grad
+    W_ij(h_i)`` (each node's own H, gradient in its own position), then ``DvDx_i M_i^-1``
+    where ``|det M_i| > det_tol`` and node i has more than ``min_neighbors`` (default 2^d)
+    neighbours, ``DvDx_i / rho_i`` elsewhere. ``H`` is (n, d, d); returns (n, d, d).
+    """
+    n, D = x.shape
+    min_neighbors = 2 ** D if min_neighbors is None else min_neighbors
+    r = x[pi] - x[pj]
+    vij = v[pi] - v[pj]
+    det = np.linalg.det(H)
+
+    def grad(idx, sign):
+        e = np.einsum("kab,kb->ka", H[idx], sign * r)
+        eta = np.linalg.norm(e, axis=1)
+        e2 = np.einsum("kab,kb->ka", H[idx], e)
+        f = kernel.grad_w(eta) * det[idx] / np.where(eta > 0.0, eta, 1.0)
+        return np.where(eta[:, None] > 0.0, f[:, None] * e2, 0.0)
+
+    gi, gj = grad(pi, 1.0), grad(pj, -1.0)
+    DvDx = np.zeros((n, D, D))
+    M = np.zeros((n, D, D))
+    np.add.at(DvDx, pi, -m[pj][:, None, None] * vij[:, :, None] * gi[:, None, :])
+    np.add.at(DvDx, pj, m[pi][:, None, None] * vij[:, :, None] * gj[:, None, :])
+    np.add.at(M, pi, -m[pj][:, None, None] * r[:, :, None] * gi[:, None, :])
+    np.add.at(M, pj, m[pi][:, None, None] * r[:, :, None] * gj[:, None, :])
+    nneigh = np.bincount(pi, minlength=n) + np.bincount(pj, minlength=n)
+    good = (np.abs(np.linalg.det(M)) > det_tol) & (nneigh > min_neighbors)
+    out = DvDx / rho[:, None, None]
+    if np.any(good):
+        out[good] = np.einsum("kab,kbc->kac", DvDx[good], np.linalg.inv(M[good]))
+    return out

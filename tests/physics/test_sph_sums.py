@@ -143,6 +143,103 @@ def test_viscosity_startup_gradient_is_exact_for_linear_flow(dim):
                                rtol=0, atol=1e-10)
 
 
+def _gradient_case(dim, kernel, anisotropic, seed):
+    """Two node lists side by side with random velocities, masses, densities and H."""
+    rng = np.random.default_rng(seed)
+    n = {1: 40, 2: 9, 3: 5}[dim]
+    lists = []
+    for k, name in enumerate(("gas", "other")):
+        template, _ = _lattice_nodes(n, dim, 1.4, kernel, seed=seed + k, jitter=0.2)
+        nl = sph.FluidNodeList(name, n=template.n_internal, dim=dim,
+                               eos=sph.GammaLawGas(5.0 / 3.0), n_per_h=1.4,
+                               kernel_extent=kernel.kernel_extent)
+        nl.position.values[...] = template.position.values
+        nl.position.values[:, 0] += 0.5 * k
+        nl.velocity.values[...] = rng.normal(size=nl.velocity.values.shape)
+        nl.mass[:] = template.mass[:] * rng.uniform(0.5, 1.5, nl.n_internal)
+        nl.mass_density[:] = rng.uniform(0.8, 1.2, nl.n_internal)
+        H = template.H.values * rng.uniform(0.8, 1.25, nl.n_internal)[:, None, None]
+        if anisotropic and dim > 1:
+            A = rng.normal(scale=0.15, size=H.shape)
+            H = H + 0.5 * (A + np.swapaxes(A, 1, 2)) * H[:, :1, :1]
+        nl.H.values[...] = H
+        lists.append(nl)
+    # two nodes at the same place: a pair at zero distance contributes nothing
+    lists[0].position.values[1] = lists[0].position.values[0]
+    return sph.DataBase(lists), lists
+
+
+@pytest.mark.parametrize("anisotropic", [False, True])
+@pytest.mark.parametrize("dim,kernel", [(1, NBSpline(5, 1)), (2, CubicSpline(2)), (3, WendlandC4(3))])
+def test_startup_gradient_matches_numpy_reference(dim, kernel, anisotropic):
+    """The compiled start-up gradient against the numpy reference, ghosts of a wall included."""
+    from spheral.physics.hydro._layout import Layout
+
+    from _sph_reference import velocity_gradient_reference
+
+    db, lists = _gradient_case(dim, kernel, anisotropic, seed=11 + dim)
+    if HAVE_BOUNDARIES:
+        from spheral.boundaries import ReflectingBoundary
+        from spheral.physics.hydro._layout import refresh_ghosts
+
+        refresh_ghosts(db, [ReflectingBoundary(point=(0.0,) * dim,
+                                               normal=tuple(np.eye(dim)[0]))])
+        assert lists[0].n_ghost > 0
+    cm = db.update_connectivity_map()
+    Q = LimitedMonaghanGingoldViscosity(kernel=kernel)
+    Q.initialize_gradient(db, kernel)
+    lay = Layout(db, cm)
+    pi, pj = lay.pairs()
+    ref = velocity_gradient_reference(kernel, pi, pj, lay.gather("position"),
+                                      lay.gather("velocity"), lay.gather("H"),
+                                      lay.gather("mass"), lay.gather("mass density"))
+    for k, nl, s, ni in lay.segments():
+        got = Q._gradient_field(nl).values
+        np.testing.assert_allclose(got, ref[s:s + ni], rtol=1e-11,
+                                   atol=1e-11 * np.abs(ref).max())
+
+
+def test_startup_gradient_falls_back_to_the_plain_sum_on_few_neighbours():
+    """Nodes with at most 2^d neighbours take DvDx / rho; a node without any gets zero."""
+    from _sph_reference import velocity_gradient_reference
+    from spheral._kernels import _sph
+
+    kernel = CubicSpline(2)
+    x = np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05], [0.05, 0.05], [0.5, 0.5]])
+    v = np.random.default_rng(2).normal(size=x.shape)
+    H = np.repeat((np.eye(2) / 0.05)[None], 5, axis=0)
+    m, rho = np.full(5, 0.01), np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    pi = np.array([0, 0, 0, 1, 1, 2], dtype=np.int64)     # three neighbours each
+    pj = np.array([1, 2, 3, 2, 3, 3], dtype=np.int64)
+    out = np.empty((5, 4))
+    _sph.velocity_gradient(pi, pj, 2, kernel.kind, kernel.norm, x, v, H.reshape(5, 4), m,
+                           rho, 4.0, 1e-10, out)
+    out = out.reshape(5, 2, 2)
+    np.testing.assert_allclose(out, velocity_gradient_reference(kernel, pi, pj, x, v, H, m, rho),
+                               rtol=1e-12, atol=1e-14)
+    assert np.all(out[4] == 0.0) and not np.allclose(out[:4], 0.0)
+    # the plain sum: rho scales it out
+    plain = velocity_gradient_reference(kernel, pi, pj, x, v, H, m, np.ones(5))
+    np.testing.assert_allclose(out[:4] * rho[:4, None, None], plain[:4], rtol=1e-12)
+    # with the neighbour floor lowered to 2, the corrected gradient instead
+    _sph.velocity_gradient(pi, pj, 2, kernel.kind, kernel.norm, x, v, H.reshape(5, 4), m,
+                           rho, 2.0, 1e-10, out.reshape(5, 4))
+    np.testing.assert_allclose(
+        out, velocity_gradient_reference(kernel, pi, pj, x, v, H, m, rho, min_neighbors=2),
+        rtol=1e-10, atol=1e-12)
+    assert not np.allclose(out[:4] * rho[:4, None, None], plain[:4])
+
+
+def test_startup_gradient_rejects_pairs_outside_the_nodes():
+    from spheral._kernels import _sph
+
+    x = np.zeros((3, 1))
+    with pytest.raises(ValueError, match="pair indices"):
+        _sph.velocity_gradient(np.array([0], dtype=np.int64), np.array([3], dtype=np.int64),
+                               1, CubicSpline(1).kind, CubicSpline(1).norm, x, x, np.ones((3, 1)),
+                               np.ones(3), np.ones(3), 2.0, 1e-10, np.empty((3, 1)))
+
+
 @pytest.mark.skipif(not HAVE_BOUNDARIES, reason="needs spheral.boundaries")
 @pytest.mark.parametrize("kind", ["periodic", "reflecting"])
 def test_ghost_pairs_with_exact_images_split_symmetrically(kind):

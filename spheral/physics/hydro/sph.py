@@ -37,7 +37,7 @@ from ...field_names import KEY_SEPARATOR
 from ...nodes import FluidNodeList
 from ...state.policies import IncrementBoundedState, IncrementState, ReplaceBoundedState
 from ..base import Physics
-from ..smoothing_scale import H_METHODS, SmoothingScale, pair_etas
+from ..smoothing_scale import H_METHODS, SmoothingScale
 from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
 from ._layout import Layout, refresh_ghosts
 from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
@@ -58,22 +58,6 @@ def _check_number(name, value, lo=None, lo_open=False):
         rel = ">" if lo_open else ">="
         raise ValidationError(f"SPH: parameter {name!r} must be finite and {rel} {lo}, got {value!r}")
     return v
-
-
-def _scatter_density(kernel, pi, pj, x, H, detH, m, list_id):
-    r"""Pair part of Spheral's rigorous sum density, :math:`\sum_j m_j W(|H_j x_{ij}|)\det H_j`.
-
-    Each node receives its neighbours' masses spread with the *neighbour's* smoothing
-    scale (same node list only; self term excluded), as Spheral's
-    src/SPH/computeSPHSumMassDensity.cc. Flat arrays of the hydro layout; ``H`` is
-    ``(n, dim, dim)``.
-    """
-    n = m.shape[0]
-    eta_i, eta_j = pair_etas(x, H, pi, pj)
-    same = list_id[pi] == list_id[pj]
-    to_i = np.where(same, m[pj] * kernel.w(eta_j) * detH[pj], 0.0)
-    to_j = np.where(same, m[pi] * kernel.w(eta_i) * detH[pi], 0.0)
-    return np.bincount(pi, weights=to_i, minlength=n) + np.bincount(pj, weights=to_j, minlength=n)
 
 
 class SPH(Physics):
@@ -387,7 +371,8 @@ class SPH(Physics):
         ewsum = self._buffer("density etawsum", (n,))
         det = self._buffer("density det", (n,))   # det H, for the node pass instead of H
         rigorous = self.density_update == "rigorous_sum"
-        # scatter form: each neighbour's mass spread with its own h (_scatter_density)
+        # scatter form: each neighbour's mass spread with its own h, as Spheral's
+        # src/SPH/computeSPHSumMassDensity.cc
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
                          rho, wsum, ewsum, scatter=True, zero=True, det_out=det)
         none = self._buffer("none", (0,))
