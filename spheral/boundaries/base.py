@@ -185,6 +185,11 @@ class Boundary:
     #: linear operator on vectors (dim x dim), None for the identity
     operator = None
 
+    #: whether :func:`cull_ghost_nodes` may drop this boundary's unused ghosts (Spheral's
+    #: ``allowGhostCulling``); the integrators cull only when every boundary allows it,
+    #: and a boundary not derived from this class (without the attribute) does not
+    allow_ghost_culling = True
+
     def __init__(self):
         self._sets = {}
 
@@ -526,8 +531,11 @@ def cull_ghost_nodes(db, boundaries, cm=None, rebuild=True):
     cm : ConnectivityMap, optional
         Connectivity of the current nodes (ghosts included); built when omitted.
     rebuild : bool, optional
-        Rebuild ``db.connectivity_map`` afterwards (with its previous options) when the
-        DataBase had one, since culling renumbers ghosts. Default True.
+        Bring ``db.connectivity_map`` up to date afterwards when the DataBase had one, since
+        culling renumbers ghosts (default True): when ``cm`` is that map and has no
+        ghost-ghost pairs or overlap map, its pairs are renumbered
+        (:meth:`~spheral.neighbors.ConnectivityMap.culled`, the same pairs a new search
+        finds); otherwise a new map is built with the previous options.
 
     Returns
     -------
@@ -542,10 +550,12 @@ def cull_ghost_nodes(db, boundaries, cm=None, rebuild=True):
         raise BoundaryError(
             "cull_ghost_nodes: the ConnectivityMap does not match the current nodes; rebuild it "
             "after setting ghost nodes")
-    seen = ~cm.is_ghost.copy()
+    seen = ~cm.is_ghost
     i, j = cm.pairs()
-    internal_i = ~cm.is_ghost[i]
-    seen[j[internal_i & cm.is_ghost[j]]] = True
+    if cm.ghost:
+        seen[j[~cm.is_ghost[i]]] = True
+    else:
+        seen[j] = True          # every pair has an internal i
     keep = {}
     for k, nl in enumerate(db.node_lists):
         o = cm.offsets[k]
@@ -580,5 +590,13 @@ def cull_ghost_nodes(db, boundaries, cm=None, rebuild=True):
             f.all_values[nl.n_internal:] = saved[name]
     if rebuild and db.connectivity_map is not None:
         opts = db.connectivity_options or (False, False, False)
-        db.update_connectivity_map(*opts)
+        if (db.connectivity_map is cm and cm.overlap_map is None
+                and not (cm.ghost or cm.intersection_connectivity)):
+            # the same pairs renumbered: no new search (ConnectivityMap.culled)
+            flat_keep = np.concatenate([np.concatenate([np.ones(nl.n_internal, dtype=bool),
+                                                        keep[nl.name]])
+                                        for nl in db.node_lists])
+            db.connectivity_map = cm.culled(db, flat_keep)
+        else:
+            db.update_connectivity_map(*opts)
     return maps

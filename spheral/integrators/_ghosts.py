@@ -7,6 +7,10 @@ boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-see
 
 * creation: every node list's ghost count is zeroed, then ``b.set_ghost_nodes(db)`` and
   ``b.update_ghost_nodes(db)`` for each boundary, then ``b.set_violation_nodes(db)``;
+  after the connectivity map is built, the ghosts in no pair with an internal node are
+  culled (``cull_ghost_nodes``, unless switched off, some package needs ghost, overlap
+  or intersection connectivity, or some boundary does not allow it:
+  ``b.allow_ghost_culling``);
 * refresh: ``b.update_ghost_nodes(db)`` and ``b.apply_ghost_boundary(field)`` for every
   Field of the state, then the packages' ``apply_ghost_boundaries`` hooks, then
   ``b.finalize_ghost_boundary()``;
@@ -74,7 +78,9 @@ class GhostsAndConnectivity:
         doubled meanwhile if a package needs overlap connectivity), then each
         ``set_violation_nodes(db)``. Then, if some package
         requires connectivity, ``db.update_connectivity_map(ghost=, overlap=,
-        intersection=)``. Without boundaries the ghosts are never touched.
+        intersection=)``, and with :attr:`cull_ghost_nodes` (and none of those three
+        options needed) the ghosts that pair with no internal node are dropped. Without
+        boundaries the ghosts are never touched.
         """
         self._gather_requirements()
         self._set_ghost_nodes()
@@ -107,6 +113,21 @@ class GhostsAndConnectivity:
         self._force_ghost_reset = False
         if self.require_connectivity:
             self._update_connectivity()
+            if boundaries and self._cull_ghost_nodes and not (
+                    self.require_ghost_connectivity or self.require_overlap_connectivity
+                    or self.require_intersection_connectivity) and all(
+                    getattr(b, "allow_ghost_culling", False) is True for b in boundaries):
+                self._cull_ghosts(boundaries)
+
+    def _cull_ghosts(self, boundaries):
+        # the connectivity is renumbered, not searched again (cull_ghost_nodes)
+        from ..boundaries import cull_ghost_nodes
+
+        t0 = _perf()
+        self._where = ("cull_ghost_nodes", None)
+        cull_ghost_nodes(self.db, boundaries, cm=self.db.connectivity_map)
+        self._where = None
+        self.stats["phase_seconds"]["boundaries"] += _perf() - t0
 
     def _update_connectivity(self):
         t0 = _perf()

@@ -121,6 +121,12 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         Recreate ghosts and rebuild connectivity at every ghost refresh, i.e. before every
         staged derivative evaluation, instead of once per step (Spheral's
         ``rigorousBoundaries``; default False).
+    cull_ghost_nodes : bool, optional
+        After creating ghosts and connectivity, drop the ghosts no internal node is paired
+        with (:func:`spheral.boundaries.cull_ghost_nodes`; the pairs are the same, so are
+        the results), unless some package needs ghost, overlap or intersection
+        connectivity or some boundary does not allow it (``allow_ghost_culling``)
+        (Spheral's ``cullGhostNodes``; default True).
     last_dt : float, optional
         dt of the previous step, the base of the growth limit (default ``inf``: no
         previous step, so the first step is not growth-limited).
@@ -190,6 +196,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
     allow_dt_check = TimeControl()
     update_boundary_frequency = TimeControl()
     rigorous_boundaries = TimeControl()
+    cull_ghost_nodes = TimeControl()
     last_dt = TimeControl()
     current_time = TimeControl()
     current_cycle = TimeControl()
@@ -203,8 +210,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
 
     def __init__(self, db, packages=(), *, dt_min=0.0, dt_max=math.inf, dt_growth=2.0,
                  dt_check_frac=0.5, allow_dt_check=True, update_boundary_frequency=1,
-                 rigorous_boundaries=False, last_dt=math.inf, current_time=0.0,
-                 current_cycle=0, check_contracts=True):
+                 rigorous_boundaries=False, cull_ghost_nodes=True, last_dt=math.inf,
+                 current_time=0.0, current_cycle=0, check_contracts=True):
         if not isinstance(db, DataBase):
             raise ValidationError(
                 f"{type(self).__name__}: parameter 'db' must be a spheral.DataBase, got "
@@ -217,6 +224,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self.allow_dt_check = allow_dt_check
         self.update_boundary_frequency = update_boundary_frequency
         self.rigorous_boundaries = rigorous_boundaries
+        self.cull_ghost_nodes = cull_ghost_nodes
         self.last_dt = last_dt
         self.current_time = current_time
         self.current_cycle = current_cycle
@@ -682,6 +690,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
             "allow_dt_check": self._allow_dt_check,
             "update_boundary_frequency": self._update_boundary_frequency,
             "rigorous_boundaries": self._rigorous_boundaries,
+            "cull_ghost_nodes": self._cull_ghost_nodes,
         }
 
     def restore_dump(self, values):

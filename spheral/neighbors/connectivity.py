@@ -127,6 +127,59 @@ class ConnectivityMap:
             cm.overlap_map = cls(oflat, opi, opj, optr, oinfo, ghost=True, node_lists=db.node_lists)
         return cm
 
+    def culled(self, db, keep):
+        """This map after the nodes where ``keep`` is False were removed from ``db``.
+
+        ``keep`` is a boolean array over this map's flat numbering; ``db`` must already
+        hold exactly the kept nodes, in their old order (as :func:`spheral.boundaries.
+        cull_ghost_nodes` leaves it). Only ghosts that are in no pair can go, and only from a
+        map without ghost-ghost pairs or an overlap map: then renumbering the pairs keeps
+        them sorted and oriented, and the result equals a new search of ``db``
+        (:meth:`build` with the same options) without the search.
+
+        Raises
+        ------
+        NeighborError
+            If ``keep`` does not cover this map's nodes, drops an internal node or a node in
+            some pair, ``db`` does not hold the kept nodes, or the map has ghost-ghost pairs
+            or an overlap map.
+        """
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (self.num_nodes,):
+            raise NeighborError(f"ConnectivityMap.culled: 'keep' must have {self.num_nodes} "
+                                f"entries (the map's nodes), got shape {keep.shape}")
+        if self._gg or self.overlap_map is not None:
+            raise NeighborError("ConnectivityMap.culled: a map with ghost-ghost pairs or an "
+                                "overlap map cannot be culled; build a new one")
+        if not keep[~self.is_ghost].all():
+            raise NeighborError("ConnectivityMap.culled: only ghost nodes can be removed")
+        kept = np.flatnonzero(keep)
+        new_index = np.full(self.num_nodes, -1, dtype=np.int64)
+        new_index[kept] = np.arange(kept.size, dtype=np.int64)
+        pi = self._pi_all
+        pj = np.take(new_index, self._pj_all)
+        if pj.size and pj.min() < 0:
+            raise NeighborError("ConnectivityMap.culled: a removed node is in a pair")
+        flat = FlatNodes.from_database(db)
+        counts = [int(np.count_nonzero(keep[self.offsets[k]:self.offsets[k + 1]]))
+                  for k in range(self.num_node_lists)]
+        if (flat.names != self.node_list_names or list(np.diff(flat.offsets)) != counts
+                or not np.array_equal(flat.n_internal, self.n_internal_per_list)):
+            raise NeighborError(
+                "ConnectivityMap.culled: the DataBase does not hold the kept nodes of this map "
+                f"(node lists {list(flat.names)} with {list(np.diff(flat.offsets))} nodes, "
+                f"expected {list(self.node_list_names)} with {counts})")
+        # i is internal, and internal nodes move only when an earlier list loses ghosts
+        if self.num_node_lists > 1:
+            pi = np.take(new_index, pi)
+        # the renumbering is increasing on the kept nodes, so (i, j) order and the
+        # orientation of every pair carry over; removed rows are empty
+        row_ptr = np.append(self._row_ptr[kept], self._row_ptr[-1]).astype(np.int64)
+        return type(self)(flat, pi, pj, row_ptr, dict(self.stats),
+                          ghost=self.ghost, overlap=self.overlap,
+                          intersection=self.intersection_connectivity,
+                          ghost_ghost_computed=self._gg, node_lists=db.node_lists)
+
     # -- sizes and indexing ---------------------------------------------------------------
     @property
     def num_node_lists(self):

@@ -1,6 +1,7 @@
 """cull_ghost_nodes: drop ghosts no internal node sees; keep chained controls and values."""
 
 import numpy as np
+import pytest
 
 import spheral as sph
 from spheral.boundaries import PeriodicBoundary, ReflectingBoundary, cull_ghost_nodes
@@ -123,3 +124,61 @@ def test_controls_of_kept_chained_ghosts_survive(rng):
     for b in bs:
         b.update_ghost_nodes(db)
     assert np.allclose(nl.position.all_values, x, atol=1e-15)
+
+
+def _map_arrays(cm):
+    i, j = cm.pairs()
+    return (i, j, cm.pair_row_ptr, cm.indptr, cm.indices, cm.offsets, cm.n_internal_per_list,
+            cm.n_ghost_per_list)
+
+
+@pytest.mark.parametrize("two_lists", [False, True])
+def test_culled_map_equals_a_new_search(rng, two_lists):
+    """Culling renumbers the DataBase's map; a new search of the culled nodes gives the
+    same arrays, element for element (two node lists: the second list's flat indices move)."""
+    nl, db, bs = _setup(rng)
+    if two_lists:
+        other = sph.FluidNodeList("dust", n=200, dim=2)
+        other.position[:] = rng.random((200, 2))
+        other.H.values[:] = np.eye(2)[None] / rng.uniform(0.03, 0.09, 200)[:, None, None]
+        db = sph.DataBase([nl, other])
+        for nlist in db.node_lists:
+            nlist.set_ghost_count(0)
+        for b in bs:
+            b.set_ghost_nodes(db)
+    cm = db.update_connectivity_map()
+    n_before = [x.num_nodes for x in db.node_lists]
+    cull_ghost_nodes(db, bs)
+    assert [x.num_nodes for x in db.node_lists] != n_before
+    patched = db.connectivity_map
+    assert patched is not cm and patched.num_nodes == sum(x.num_nodes for x in db.node_lists)
+    fresh = sph.neighbors.ConnectivityMap.build(db)
+    for a, b in zip(_map_arrays(patched), _map_arrays(fresh)):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def test_culled_refuses_what_a_renumbering_cannot_give(rng):
+    from spheral.errors import NeighborError
+
+    nl, db, bs = _setup(rng)
+    cm = db.update_connectivity_map()
+    keep = np.ones(cm.num_nodes, dtype=bool)
+    with pytest.raises(NeighborError, match="'keep' must have"):
+        cm.culled(db, keep[:-1])
+    drop_internal = keep.copy()
+    drop_internal[0] = False
+    with pytest.raises(NeighborError, match="only ghost nodes"):
+        cm.culled(db, drop_internal)
+    i, j = cm.pairs()
+    drop_paired = keep.copy()
+    drop_paired[j[j >= nl.n_internal][0]] = False
+    with pytest.raises(NeighborError, match="in a pair"):
+        cm.culled(db, drop_paired)
+    unpaired = np.setdiff1d(np.arange(nl.n_internal, nl.num_nodes), j)
+    drop_unpaired = keep.copy()
+    drop_unpaired[unpaired[0]] = False
+    with pytest.raises(NeighborError, match="does not hold the kept nodes"):
+        cm.culled(db, drop_unpaired)            # db still holds every node
+    gcm = db.update_connectivity_map(ghost=True)
+    with pytest.raises(NeighborError, match="ghost-ghost pairs"):
+        gcm.culled(db, np.ones(gcm.num_nodes, dtype=bool))
