@@ -8,9 +8,9 @@ boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-see
 * creation: every node list's ghost count is zeroed, then ``b.set_ghost_nodes(db)`` and
   ``b.update_ghost_nodes(db)`` for each boundary, then ``b.set_violation_nodes(db)``;
   after the connectivity map is built, the ghosts in no pair with an internal node are
-  culled (``cull_ghost_nodes``, unless switched off, some package needs ghost, overlap
-  or intersection connectivity, or some boundary does not allow it:
-  ``b.allow_ghost_culling``);
+  culled when the integrator's ``cull_ghost_nodes`` is set, no package needs ghost,
+  overlap or intersection connectivity and every boundary allows it
+  (``b.allow_ghost_culling``);
 * refresh: ``b.update_ghost_nodes(db)`` and ``b.apply_ghost_boundary(field)`` for every
   Field of the state, then the packages' ``apply_ghost_boundaries`` hooks, then
   ``b.finalize_ghost_boundary()``;

@@ -126,7 +126,10 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         with (:func:`spheral.boundaries.cull_ghost_nodes`; the pairs are the same, so are
         the results), unless some package needs ghost, overlap or intersection
         connectivity or some boundary does not allow it (``allow_ghost_culling``)
-        (Spheral's ``cullGhostNodes``; default True).
+        (Spheral's ``cullGhostNodes``). Default False, where Spheral's is True: here the
+        neighbour search and the pair passes already spend little on unpaired ghosts, so
+        culling left a 3D Noh octant's run time unchanged (with a third of the ghosts)
+        and made the steps of a 1D Noh run with one wall 10-20% slower.
     last_dt : float, optional
         dt of the previous step, the base of the growth limit (default ``inf``: no
         previous step, so the first step is not growth-limited).
@@ -210,7 +213,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
 
     def __init__(self, db, packages=(), *, dt_min=0.0, dt_max=math.inf, dt_growth=2.0,
                  dt_check_frac=0.5, allow_dt_check=True, update_boundary_frequency=1,
-                 rigorous_boundaries=False, cull_ghost_nodes=True, last_dt=math.inf,
+                 rigorous_boundaries=False, cull_ghost_nodes=False, last_dt=math.inf,
                  current_time=0.0, current_cycle=0, check_contracts=True):
         if not isinstance(db, DataBase):
             raise ValidationError(

@@ -36,7 +36,7 @@ def test_spheral_defaults(line):
     assert integ.allow_dt_check is True
     assert integ.update_boundary_frequency == 1
     assert integ.rigorous_boundaries is False
-    assert integ.cull_ghost_nodes is True
+    assert integ.cull_ghost_nodes is False   # Spheral: True (see the docstring)
     assert (integ.current_time, integ.current_cycle, integ.dt_multiplier) == (0.0, 0, 1.0)
     assert integ.last_dt == math.inf
     assert integ.packages == ()

@@ -53,9 +53,11 @@ def test_no_culling_when_ghost_connectivity_is_needed():
     integ = problem.integrator
     hydro = next(p for p in integ.packages if p.label() == "SPH")
     _, ghosts_full, _ = _run(False, "CheapSynchronousRK2", steps=1)
+    _, ghosts_culled, _ = _run(True, "CheapSynchronousRK2", steps=1)
+    assert ghosts_culled[0] < ghosts_full[0]
+    integ.cull_ghost_nodes = True
     hydro.requires_ghost_connectivity = True
     integ.step(problem.goal_time)
-    assert integ.cull_ghost_nodes is True
     assert problem.db.node_lists[0].n_ghost == ghosts_full[0]
 
 
@@ -64,6 +66,41 @@ def test_cull_ghost_nodes_is_a_validated_time_control():
 
     problem = Noh(geometry="planar", n=20).build()
     integ = problem.integrator
+    assert integ.dump_state()["cull_ghost_nodes"] is False
+    integ.cull_ghost_nodes = True
     assert integ.dump_state()["cull_ghost_nodes"] is True
     with pytest.raises(ValidationError, match="cull_ghost_nodes"):
         integ.cull_ghost_nodes = "yes"
+
+
+class _NoGhosts:
+    """A boundary with the integrators' protocol but not derived from spheral.Boundary."""
+
+    def set_ghost_nodes(self, db):
+        pass
+
+    def update_ghost_nodes(self, db):
+        pass
+
+    def apply_ghost_boundary(self, field):
+        pass
+
+    def finalize_ghost_boundary(self):
+        pass
+
+    def set_violation_nodes(self, db):
+        pass
+
+    def enforce_boundary(self, state):
+        pass
+
+
+def test_no_culling_with_a_boundary_that_does_not_allow_it():
+    _, ghosts_full, _ = _run(False, "CheapSynchronousRK2", steps=1)
+    problem = Noh(geometry="spherical", n=8).build()
+    integ = problem.integrator
+    integ.cull_ghost_nodes = True
+    hydro = next(p for p in integ.packages if p.label() == "SPH")
+    hydro.append_boundary(_NoGhosts())
+    integ.step(problem.goal_time)
+    assert problem.db.node_lists[0].n_ghost == ghosts_full[0]
