@@ -1,0 +1,65 @@
+"""SPH runs under ``mpiexec -n 2`` give the serial result bit for bit (every rank runs the
+whole problem; the ranks agree on every dt through the global minimum)."""
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+
+pytestmark = [pytest.mark.mpi,
+              pytest.mark.skipif(not MPIEXEC.exists(), reason="mpiexec not found")]
+
+# a walled 1D Sod run and a few steps of the 2D Noh quarter disc (wall ghosts, edges)
+SCRIPT = textwrap.dedent("""
+    import hashlib
+    import numpy as np
+    from spheral import parallel
+    from spheral.scenes.noh import Noh
+    from spheral.scenes.sod import Sod
+
+    def digest(problem, steps=None):
+        integ = problem.integrator
+        taken = 0
+        while integ.current_time < problem.goal_time * (1 - 1e-12) and taken != steps:
+            integ.step(problem.goal_time)
+            taken += 1
+        h = hashlib.sha256()
+        for nl in problem.db.node_lists:
+            for a in (nl.position.values, nl.velocity.values, nl.mass_density[:],
+                      nl.specific_thermal_energy[:], nl.H.values):
+                h.update(np.ascontiguousarray(a).tobytes())
+        return f"{integ.current_cycle}:{integ.current_time!r}:{h.hexdigest()}"
+
+    line = " ".join([str(parallel.size), digest(Sod(n=100).build()),
+                     digest(Noh(geometry="cylindrical", n=20).build(), steps=15)])
+    lines = parallel.comm.gather(line, root=0)
+    if parallel.rank == 0:
+        print("\\n".join(lines), flush=True)
+""")
+
+
+def _run(cmd, no_mpi):
+    env = dict(os.environ)
+    env.pop("SPHERAL_NO_MPI", None)
+    if no_mpi:
+        env["SPHERAL_NO_MPI"] = "1"
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    out = subprocess.run(cmd + [sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+                         text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def test_two_ranks_reproduce_the_serial_run():
+    serial = _run([], no_mpi=True)
+    parallel = _run([str(MPIEXEC), "-n", "2"], no_mpi=False)
+    assert serial[0] == "1" and parallel[0::3] == ["2", "2"]
+    assert parallel[1::3] == [serial[1]] * 2 and parallel[2::3] == [serial[2]] * 2
+    assert float(serial[1].split(":")[1]) == 0.2        # the Sod run went to its end
+    assert int(serial[2].split(":")[0]) == 15
