@@ -12,10 +12,12 @@ pytestmark = pytest.mark.skipif(not (HAVE_BOUNDARIES and HAVE_NEIGHBORS),
                                 reason="needs spheral.boundaries and spheral.neighbors")
 
 
-def _run(cull, integrator, steps=12, **options):
-    problem = Noh(geometry="spherical", n=8, integrator=integrator, **options).build()
+def _run(cull, integrator, steps=12, controls=None):
+    problem = Noh(geometry="spherical", n=8, integrator=integrator).build()
     integ = problem.integrator
     integ.cull_ghost_nodes = cull
+    for name, value in (controls or {}).items():
+        setattr(integ, name, value)
     nodes = problem.db.node_lists[0]
     ghosts = []
     for _ in range(steps):
@@ -27,15 +29,18 @@ def _run(cull, integrator, steps=12, **options):
     return state, ghosts, integ
 
 
-@pytest.mark.parametrize("integrator", ["CheapSynchronousRK2", "SynchronousRK2"])
-def test_culled_ghosts_give_the_same_run_bit_for_bit(integrator):
+@pytest.mark.parametrize("integrator, controls", [
+    ("CheapSynchronousRK2", None), ("SynchronousRK2", None),
+    ("SynchronousRK2", {"rigorous_boundaries": True}),        # culled at every refresh
+    ("SynchronousRK2", {"update_boundary_frequency": 3})])    # culled ghosts kept 3 steps
+def test_culled_ghosts_give_the_same_run_bit_for_bit(integrator, controls):
     """Octant with three walls (edge and corner ghosts): culling drops most ghosts and
     changes nothing else."""
-    full, ghosts_full, _ = _run(False, integrator)
-    culled, ghosts_culled, integ = _run(True, integrator)
+    full, ghosts_full, _ = _run(False, integrator, controls=controls)
+    culled, ghosts_culled, integ = _run(True, integrator, controls=controls)
     assert np.array_equal(full, culled)
     assert all(c <= f for c, f in zip(ghosts_culled, ghosts_full))
-    assert ghosts_culled[-1] < 0.8 * ghosts_full[-1]      # 470 of 669 here
+    assert ghosts_culled[-1] < 0.8 * ghosts_full[-1]      # 470 of 669 at step 12
     # the kept ghosts are exactly those in a pair with an internal node and their sources
     db = integ.db
     nodes = db.node_lists[0]
