@@ -127,9 +127,10 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         the results), unless some package needs ghost, overlap or intersection
         connectivity or some boundary does not allow it (``allow_ghost_culling``)
         (Spheral's ``cullGhostNodes``). Default False, where Spheral's is True: here the
-        neighbour search and the pair passes already spend little on unpaired ghosts, so
-        culling left a 3D Noh octant's run time unchanged (with a third of the ghosts)
-        and made the steps of a 1D Noh run with one wall 10-20% slower.
+        neighbour search and the pair passes already spend little on unpaired ghosts.
+        ``benchmarks/bench_culling.py`` measures both side by side: with culling, a 3D Noh
+        octant ran 1% faster (with a third of the ghosts), a 1D Noh run with one wall
+        10% slower.
     last_dt : float, optional
         dt of the previous step, the base of the growth limit (default ``inf``: no
         previous step, so the first step is not growth-limited).
