@@ -141,8 +141,15 @@ class ArtificialViscosity(Physics):
         kernel : spheral.kernels.Kernel
         cm : ConnectivityMap, optional
             Default ``db.connectivity_map``.
+
+        Raises
+        ------
+        PhysicsError
+            Without a connectivity map, or when the gradient of some internal node is not
+            finite (naming the node list and node); the viscosity's field is then left as
+            it was.
         """
-        from .._kernels import _sph
+        from .._kernels import _policy_ops, _sph
         from .hydro._layout import Layout
 
         if not self.needs_gradient:
@@ -165,6 +172,15 @@ class ArtificialViscosity(Physics):
             np.ascontiguousarray(lay.gather(HFN.mass)),
             np.ascontiguousarray(lay.gather(HFN.mass_density)),
             float(2 ** dim), 1.0e-10, out.reshape(n, dim * dim))
+        for k, nl, s, ni in lay.segments():
+            bad = _policy_ops.first_nonfinite(out[s:s + ni].reshape(-1))
+            if bad >= 0:
+                i = bad // (dim * dim)
+                raise PhysicsError(
+                    f"{self.label()}: the start-up velocity gradient of node {i} of node list "
+                    f"{nl.name!r} is not finite (mass density {nl.mass_density[i]!r}, velocity "
+                    f"{nl.velocity.values[i].tolist()}); densities must be positive and "
+                    "velocities finite")
         for k, nl, s, ni in lay.segments():
             self._gradient_field(nl).values[...] = out[s:s + ni]
 

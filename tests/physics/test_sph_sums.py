@@ -276,3 +276,21 @@ def test_ghost_pairs_with_exact_images_split_symmetrically(kind):
              if pi2[k] == c0 and pj2[k] >= nodes.n_internal and control_of[pj2[k]] == i0]
     assert image and np.all(flags[image] == 1)
     assert flags.sum() == len(image)
+
+
+def test_startup_gradient_names_a_node_whose_gradient_is_not_finite():
+    """A zero density where the plain sum is taken (a node without neighbours) gives a NaN
+    gradient: the error names node list and node, and the viscosity's field is unchanged."""
+    from spheral.errors import PhysicsError
+
+    W = CubicSpline(1)
+    nodes, db = _lattice_nodes(20, 1, 1.5, W)
+    nodes.velocity.values[:, 0] = np.linspace(0.0, 1.0, 20)
+    nodes.position.values[19, 0] = 5.0             # alone: no neighbours, plain sum
+    nodes.mass_density[19] = 0.0                    # 0 / 0
+    db.update_connectivity_map()
+    Q = LimitedMonaghanGingoldViscosity(kernel=W)
+    before = Q._gradient_field(nodes).values.copy()
+    with pytest.raises(PhysicsError, match=r"node 19 of node list 'gas'"):
+        Q.initialize_gradient(db, W)
+    assert np.array_equal(Q._gradient_field(nodes).values, before, equal_nan=True)
