@@ -1,0 +1,38 @@
+"""Every script in benchmarks/ runs to its end at a tiny size.
+
+The benchmarks carry the speed targets and the large-N accuracy tables; this keeps them
+runnable as the package changes. Each runs in its own interpreter (some patch module
+functions while they time them) and must exit with status 0 and print its table.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+
+TINY = {
+    "bench_boundaries": ["--sizes", "1e3", "--dims", "2", "--steps", "1", "--repeat", "1"],
+    "bench_culling": ["--geometry", "planar", "--n", "20", "--time", "0.05", "--repeat", "1"],
+    "bench_implicit": ["--nodes", "20", "--time", "0.005", "--repeat", "1"],
+    "bench_integrators": ["--nodes", "20", "--steps", "20", "--repeat", "1"],
+    "bench_neighbors": ["--dims", "1", "--repeat", "1", "--h-ratios"],
+    "bench_noh": ["--n", "6", "--time", "0.05"],
+    "bench_sph": ["--sizes", "1e3", "--dims", "1", "2", "--steps", "1", "--repeat", "1"],
+    "bench_state": ["--quick"],
+}
+
+
+def test_every_benchmark_has_a_tiny_case():
+    assert sorted(p.stem for p in BENCH.glob("bench_*.py")) == sorted(TINY)
+
+
+@pytest.mark.parametrize("name", sorted(TINY))
+def test_benchmark_runs(name):
+    out = subprocess.run([sys.executable, str(BENCH / f"{name}.py"), *TINY[name]],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert len(out.stdout.splitlines()) >= 3, out.stdout
