@@ -84,6 +84,33 @@ cdef inline int _inverse(const double* a, double* out, int D, double tol) noexce
     return 1
 
 
+cdef inline void _times(double* g, const double* m, int D) noexcept nogil:
+    """g = g m for D x D row-major tensors (g overwritten): the linear velocity-gradient
+    correction DvDx M^-1 with m = M^-1."""
+    cdef int a, b, c
+    cdef double s
+    cdef double tmp[9]
+    for a in range(D):
+        for b in range(D):
+            s = 0.0
+            for c in range(D):
+                s = s + g[a * D + c] * m[c * D + b]
+            tmp[a * D + b] = s
+    for a in range(D * D):
+        g[a] = tmp[a]
+
+
+cdef inline void _matvec(const double* h, const double* r, double* out, int D) noexcept nogil:
+    """out = h r for a D x D row-major h."""
+    cdef int a, b
+    cdef double s
+    for a in range(D):
+        s = 0.0
+        for b in range(D):
+            s = s + h[a * D + b] * r[b]
+        out[a] = s
+
+
 cdef inline double _matvec_norm(const double* h, const double* r, double* out,
                                 int D) noexcept nogil:
     """out = h r for a D x D row-major h; returns |out|."""

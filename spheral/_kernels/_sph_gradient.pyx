@@ -23,13 +23,12 @@
 # the Python layer keeps the internal ones. tests/physics/test_sph_sums.py holds this to
 # its numpy reference (tests/physics/_sph_reference.py).
 
-from libc.math cimport sqrt
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _BLOCK, _det, _inverse, _check_rows)
+    Dim, _D1, _D2, _D3, _BLOCK, _det, _inverse, _matvec, _matvec_norm, _times, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -50,8 +49,8 @@ cdef void _gradient_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
     cdef double gi[3]
     cdef double gj[3]
     cdef double vij[3]
-    cdef double s, ci, cj, mi, mj
-    cdef const double* h
+    cdef double hh[3]
+    cdef double ci, cj, mi, mj
     while k0 < npairs:
         nb = npairs - k0
         if nb > _BLOCK:
@@ -61,24 +60,8 @@ cdef void _gradient_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
             j = pj[k0 + p]
             for a in range(D):
                 r[3 * p + a] = x[i * D + a] - x[j * D + a]
-            h = &H[i * D * D]
-            s = 0.0
-            for a in range(D):
-                ci = 0.0
-                for b in range(D):
-                    ci = ci + h[a * D + b] * r[3 * p + b]
-                hr[6 * p + a] = ci
-                s = s + ci * ci
-            eta[2 * p] = sqrt(s)
-            h = &H[j * D * D]
-            s = 0.0
-            for a in range(D):
-                cj = 0.0
-                for b in range(D):
-                    cj = cj + h[a * D + b] * r[3 * p + b]
-                hr[6 * p + 3 + a] = cj
-                s = s + cj * cj
-            eta[2 * p + 1] = sqrt(s)
+            eta[2 * p] = _matvec_norm(&H[i * D * D], &r[3 * p], &hr[6 * p], D)
+            eta[2 * p + 1] = _matvec_norm(&H[j * D * D], &r[3 * p], &hr[6 * p + 3], D)
         kernel_eval_block(kind, norm, 2 * nb, eta, w, dw)
         for p in range(nb):
             k = k0 + p
@@ -90,18 +73,12 @@ cdef void _gradient_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
             nneigh[j] += 1.0
             ci = dw[2 * p] * det[i] / eta[2 * p] if eta[2 * p] > 0.0 else 0.0
             cj = dw[2 * p + 1] * det[j] / eta[2 * p + 1] if eta[2 * p + 1] > 0.0 else 0.0
-            h = &H[i * D * D]
+            _matvec(&H[i * D * D], &hr[6 * p], hh, D)
             for a in range(D):
-                s = 0.0
-                for b in range(D):
-                    s = s + h[a * D + b] * hr[6 * p + b]
-                gi[a] = ci * s
-            h = &H[j * D * D]
+                gi[a] = ci * hh[a]
+            _matvec(&H[j * D * D], &hr[6 * p + 3], hh, D)
             for a in range(D):
-                s = 0.0
-                for b in range(D):
-                    s = s + h[a * D + b] * hr[6 * p + 3 + b]
-                gj[a] = -cj * s             # H_j H_j (-r) = -(H_j H_j r)
+                gj[a] = -cj * hh[a]         # H_j H_j (-r) = -(H_j H_j r)
             for a in range(D):
                 vij[a] = v[i * D + a] - v[j * D + a]
             for a in range(D):
@@ -118,22 +95,14 @@ cdef void _gradient_nodes(const Dim* tag, Py_ssize_t n, const double* rho, const
                           double* DvDx) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t i
-    cdef int a, b, c
+    cdef int a
     cdef double Minv[9]
-    cdef double tmp[9]
-    cdef double s, rinv
+    cdef double rinv
     cdef double* g
     for i in range(n):
         g = &DvDx[i * D * D]
         if nneigh[i] > min_neighbors and _inverse(&M[i * D * D], Minv, D, det_tol):
-            for a in range(D):
-                for b in range(D):
-                    s = 0.0
-                    for c in range(D):
-                        s = s + g[a * D + c] * Minv[c * D + b]
-                    tmp[a * D + b] = s
-            for a in range(D * D):
-                g[a] = tmp[a]
+            _times(g, Minv, D)
         else:
             rinv = 1.0 / rho[i]
             for a in range(D * D):

@@ -15,7 +15,7 @@ from libc.stdint cimport int64_t
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _det, _inverse, _max, _sgn_nb, _check_rows)
+    Dim, _D1, _D2, _D3, _det, _inverse, _max, _sgn_nb, _times, _check_rows)
 
 
 cdef inline void _votes_of(const int D, Py_ssize_t i, const double* H, const double* rho,
@@ -57,9 +57,8 @@ cdef void _finish_loop(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double w0
     # keep the divider busy for most of the pass.
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t ii, i
-    cdef int a, b, c
+    cdef int a
     cdef double Minv[9]
-    cdef double tmp[9]
     cdef double vote[4]
     cdef double s, tr, detH, divv, asq, rinv, key, tiny = 1.0e-30
     cdef double k0 = -HUGE_VAL, k1 = -HUGE_VAL, k2 = -HUGE_VAL, k3 = -HUGE_VAL
@@ -74,14 +73,7 @@ cdef void _finish_loop(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double w0
             rho_sum[i] += m[i] * w0 * detH
         if (correct_gradient and nneigh[i] > min_neighbors
                 and _inverse(&Mc[i * D * D], Minv, D, 1.0e-10)):
-            for a in range(D):
-                for b in range(D):
-                    s = 0.0
-                    for c in range(D):
-                        s = s + g[a * D + c] * Minv[c * D + b]
-                    tmp[a * D + b] = s
-            for a in range(D * D):
-                g[a] = tmp[a]
+            _times(g, Minv, D)
         else:
             for a in range(D * D):
                 g[a] = g[a] * rinv
