@@ -556,10 +556,11 @@ def cull_ghost_nodes(db, boundaries, cm=None, rebuild=True):
         seen[j[~cm.is_ghost[i]]] = True
     else:
         seen[j] = True          # every pair has an internal i
+    # per node list, views of the ghosts' part of ``seen``, which stays the flat mask
     keep = {}
     for k, nl in enumerate(db.node_lists):
         o = cm.offsets[k]
-        keep[nl.name] = seen[o + nl.n_internal: o + nl.num_nodes].copy()
+        keep[nl.name] = seen[o + nl.n_internal: o + nl.num_nodes]
     for b in reversed(list(boundaries)):
         for name, s in b._sets.items():
             if name not in keep or s.ghost.size == 0:
@@ -593,10 +594,7 @@ def cull_ghost_nodes(db, boundaries, cm=None, rebuild=True):
         if (db.connectivity_map is cm and cm.overlap_map is None
                 and not (cm.ghost or cm.intersection_connectivity)):
             # the same pairs renumbered: no new search (ConnectivityMap.culled)
-            flat_keep = np.concatenate([np.concatenate([np.ones(nl.n_internal, dtype=bool),
-                                                        keep[nl.name]])
-                                        for nl in db.node_lists])
-            db.connectivity_map = cm.culled(db, flat_keep)
+            db.connectivity_map = cm.culled(db, seen)
         else:
             db.update_connectivity_map(*opts)
     return maps
