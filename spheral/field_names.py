@@ -59,6 +59,7 @@ class HydroFieldNames:
     # derivative/replacement names built from the prefixes
     delta_mass_density = INCREMENT_PREFIX + mass_density
     delta_specific_thermal_energy = INCREMENT_PREFIX + specific_thermal_energy
+    delta_specific_thermal_energy_conduction = delta_specific_thermal_energy + " conduction"
     delta_position = INCREMENT_PREFIX + position
     delta_H = INCREMENT_PREFIX + H
     new_H = REPLACE_PREFIX + H

@@ -9,6 +9,7 @@
 #                      the processor has it (select_simd)
 #   _sph_nodes.pyx     finish_nodes (per-node completion), compatible_energy
 #   _sph_gradient.pyx  velocity_gradient (the viscosity's start-up velocity gradient)
+#   _sph_conduction.pyx conduction (the artificial-conductivity energy rate)
 #   _sph_common.pxd    dimension tags, tensor and scalar helpers
 #   _sph_kernel.pxd    the analytic kernels evaluated a block of distances at a time
 #   _sph_baseline.pyx  a plain pair loop, the throughput reference of the benchmarks
@@ -63,10 +64,11 @@
 from spheral._kernels import _sph_density, _sph_hydro
 from spheral._kernels._sph_hydro import cpu_has_avx2
 from spheral._kernels._sph_gradient import velocity_gradient
+from spheral._kernels._sph_conduction import conduction
 from spheral._kernels._sph_nodes import compatible_energy, finish_nodes
 
 __all__ = ["density_sum", "density_nodes", "zeroth_moment_sum", "kernel_values", "sph_pairs",
-           "finish_nodes", "compatible_energy", "velocity_gradient", "select_simd"]
+           "finish_nodes", "compatible_energy", "velocity_gradient", "conduction", "select_simd"]
 
 # the passes that have an AVX2 build: module -> the names this module takes from it
 _BUILDS = {"_sph_density": ("density_sum", "density_nodes", "zeroth_moment_sum",

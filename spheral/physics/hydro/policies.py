@@ -274,8 +274,13 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     Spheral: the local split is not Galilean invariant (heat moves across the pair in
     proportion to the velocity), so it is kept to those unmatched pairs.
 
+    A registered ``"delta specific thermal energy conduction"`` (the hydro package's
+    artificial conductivity, a pairwise exchange that conserves thermal energy by itself)
+    is added to the rate of each node.
+
     ``update_as_increment`` (predictor stages) falls back to the plain increment
-    :math:`\varepsilon \mathrel{+}= \Delta t\,\dot\varepsilon^0`.
+    :math:`\varepsilon \mathrel{+}= \Delta t\,\dot\varepsilon^0` (plus the conduction
+    rate, where registered).
 
     The update is atomic: with one node list the compiled pair pass applies the increment
     itself, checking every new value before it writes any; with several, every list is
@@ -298,7 +303,8 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
 
     def __init__(self, refresh_ghosts=None):
         super().__init__(depends_on=())
-        self._increment = IncrementState()
+        # wildcard: the increment fallback sums the conduction rate too, where registered
+        self._increment = IncrementState(wildcard_derivs=True)
         self._refresh_ghosts = refresh_ghosts
 
     def independent(self):
@@ -349,7 +355,10 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
                 np.ascontiguousarray(a), np.ascontiguousarray(r0), pairs.values, pairs.local,
                 0.5 * multiplier, out)
-        if len(eps_fields) == 1:
+        cond_keys = [HFN.delta_specific_thermal_energy_conduction + KEY_SEPARATOR + n
+                     for n in names]
+        conduction = [derivs[k] if k in derivs else None for k in cond_keys]
+        if len(eps_fields) == 1 and conduction[0] is None:
             # one list: the pair pass applies the increment too (check, then write)
             f = eps_fields[0]
             if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier) >= 0:
@@ -358,6 +367,9 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         _sph.compatible_energy(*args, zero=True)
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
+        for r, c in zip(rates, conduction):
+            if c is not None:
+                r += c.values
         # every list is checked before any is written: the policy is atomic
         for f, r in zip(eps_fields, rates):
             if _ops.first_bad_increment(f.values, r, multiplier) >= 0:

@@ -94,6 +94,11 @@ class SPH(Physics):
     correct_velocity_gradient : bool, optional
         Linear correction :math:`\partial v = (\sum m_j v_{ij}\otimes\nabla W)M^{-1}` of
         the velocity gradient (default True).
+    conductivity : float, optional
+        Coefficient :math:`\alpha_u \ge 0` of the artificial conductivity (Price 2008;
+        default 0, off, as in Spheral's SPH). When positive, the package registers
+        ``"delta specific thermal energy conduction"``, a pairwise exchange of thermal
+        energy that conserves the total, and the energy update adds it (see Notes).
 
     Raises
     ------
@@ -118,6 +123,22 @@ class SPH(Physics):
     :math:`C\sqrt{h/|\dot{\mathbf{v}}|}`. J. M. Owen, Int. J. Numer. Meth. Fluids 75,
     749-774 (2014); Spheral's src/SPH/SPHEvaluateDerivatives.cc and SPHBase.cc.
 
+    The artificial conductivity adds, per pair,
+
+    .. math::
+
+        \dot\varepsilon_i \mathrel{-}= m_j q_{ij},\quad
+        \dot\varepsilon_j \mathrel{+}= m_i q_{ij},\quad
+        q_{ij} = \alpha_u \sqrt{|P_i - P_j|/\bar\rho_{ij}}\,
+            (\varepsilon_i - \varepsilon_j)\,\bar F_{ij}/\bar\rho_{ij},
+
+    with :math:`\bar\rho_{ij}` the mean density and :math:`\bar F_{ij}` the mean of
+    :math:`|\nabla W_{ij}(h_i)|` and :math:`|\nabla W_{ij}(h_j)|` (D. J. Price, J.
+    Comput. Phys. 227, 10040 (2008), eqs. 28 and 30). It diffuses the entropy spikes a
+    point blast leaves on a few nodes: without it, a lattice set-up of the multi-D Sedov
+    problem keeps the blast's entropy on the nodes of the lattice lines through the
+    source, which then run ahead of the shock as jets (see :mod:`spheral.scenes.sedov`).
+
     Examples
     --------
     >>> hydro = SPH(db, kernel=sph.kernels.WendlandC4(dim=1))     # doctest: +SKIP
@@ -129,7 +150,8 @@ class SPH(Physics):
 
     def __init__(self, db, kernel, Q=None, cfl=0.25, compatible_energy=True, gradh=True,
                  xsph=False, density_update="rigorous_sum", h_update="ideal",
-                 epsilon_tensile=0.0, n_tensile=4.0, correct_velocity_gradient=True):
+                 epsilon_tensile=0.0, n_tensile=4.0, correct_velocity_gradient=True,
+                 conductivity=0.0):
         super().__init__()
         for attr in ("kind", "norm", "kernel_extent", "dim"):
             if not hasattr(kernel, attr):
@@ -173,6 +195,7 @@ class SPH(Physics):
         self.epsilon_tensile = _check_number("epsilon_tensile", epsilon_tensile, 0.0)
         self.n_tensile = _check_number("n_tensile", n_tensile, 0.0)
         self.correct_velocity_gradient = bool(correct_velocity_gradient)
+        self.conductivity = _check_number("conductivity", conductivity, 0.0)
         self.smoothing_scale = SmoothingScale(kernel, h_update)
         self._pre_subpackages.append(Q)
         self._post_subpackages.append(self.smoothing_scale)
@@ -222,6 +245,8 @@ class SPH(Physics):
             specs.append((HFN.new_mass_density, ()))
         if self.xsph:
             specs += [(HFN.xsph_weight_sum, ()), (HFN.xsph_delta_v, (d,))]
+        if self.conductivity > 0.0:
+            specs.append((HFN.delta_specific_thermal_energy_conduction, ()))
         return specs
 
     def pressure(self, nl):
@@ -282,7 +307,9 @@ class SPH(Physics):
             if self.compatible_energy:
                 eps_list.append(nl.specific_thermal_energy)
             else:
-                state.enroll(nl.specific_thermal_energy, IncrementState())
+                # with conductivity the increment sums both energy rates
+                state.enroll(nl.specific_thermal_energy,
+                             IncrementState(wildcard_derivs=self.conductivity > 0.0))
         if eps_list:
             state.enroll(FieldList(eps_list), SpecificThermalEnergyPolicy(
                 refresh_ghosts=lambda fields: refresh_ghosts(db, self.boundaries, fields)))
@@ -479,6 +506,15 @@ class SPH(Physics):
             names = [nl.name for nl in lists
                      if np.any(~(state[HFN.mass_density + KEY_SEPARATOR + nl.name].values > 0.0))]
             raise PhysicsError(f"SPH: non-positive mass density on node list(s) {names}")
+
+        if self.conductivity > 0.0:
+            eps = lay.gather_fields(sfields(HFN.specific_thermal_energy))
+            cond = self._out(lay, dfields(HFN.delta_specific_thermal_energy_conduction), (n,),
+                             zero=False)    # the pass overwrites every row
+            _sph.conduction(pi, pj, D, self.kernel.kind, self.kernel.norm, self.conductivity,
+                            x, H, m, rho, P, eps, cond)
+            if not lay.single:
+                lay.scatter(cond, dfields(HFN.delta_specific_thermal_energy_conduction))
 
         votes = np.full(4, np.inf)
         where = np.full(4, -1, dtype=np.int64)

@@ -1,0 +1,118 @@
+# Artificial conductivity of the SPH package (Price 2008), as one pair pass.
+#
+# Layout as described in _sph.pyx (flat arrays over the DataBase's fluid nodes, pairs
+# (i, j) once each, tensors (N, D*D) row-major). With r = x_i - x_j, eta_i = |H_i r| and
+# each node's own smoothing scale,
+#
+#   F_i    = |grad W_ij(h_i)| = |w'(eta_i)| det H_i |H_i H_i r| / eta_i
+#   F_ij   = (F_i + F_j) / 2,        rho_ij = (rho_i + rho_j) / 2
+#   v_ij^u = sqrt(|P_i - P_j| / rho_ij)                       (the signal speed)
+#   q_ij   = alpha v_ij^u (eps_i - eps_j) F_ij / rho_ij
+#   (deps/dt)_i -= m_j q_ij        (deps/dt)_j += m_i q_ij
+#
+# so m_i (deps/dt)_i + m_j (deps/dt)_j = 0 for every pair: heat flows from the hotter node
+# of the pair to the colder one, and the total thermal energy is unchanged. A pair at zero
+# distance has F_ij = 0 (the kernels' w'(0) = 0) and contributes nothing. Values summed
+# into ghost nodes are meaningless (their pairs are incomplete); the Python layer keeps
+# the internal ones. D. J. Price, J. Comput. Phys. 227, 10040-10057 (2008), eq. 28 with
+# the signal speed of eq. 30. tests/physics/test_conduction.py holds this pass to a numpy
+# reference.
+
+from libc.math cimport sqrt, fabs
+from libc.stdint cimport int64_t
+from libc.string cimport memset
+
+from spheral._kernels._sph_common cimport (
+    Dim, _D1, _D2, _D3, _BLOCK, _det, _matvec, _matvec_norm, _norm, _check_rows)
+from spheral._kernels._sph_kernel cimport kernel_eval_block
+
+
+cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
+                            const int64_t* pj, int kind, double norm, double alpha,
+                            const double* x, const double* H, const double* m,
+                            const double* rho, const double* P, const double* eps,
+                            double* out) noexcept nogil:
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef Py_ssize_t k0 = 0, nb, p
+    cdef int64_t i, j
+    cdef int a
+    cdef double r[3 * _BLOCK]           # r of pair p at 3p
+    cdef double hr[6 * _BLOCK]          # H_i r at 6p, H_j r at 6p + 3
+    cdef double eta[2 * _BLOCK]         # |H_i r| at 2p, |H_j r| at 2p + 1
+    cdef double w[2 * _BLOCK]
+    cdef double dw[2 * _BLOCK]
+    cdef double hh[3]
+    cdef double Fi, Fj, rb, q
+    while k0 < npairs:
+        nb = npairs - k0
+        if nb > _BLOCK:
+            nb = _BLOCK
+        for p in range(nb):
+            i = pi[k0 + p]
+            j = pj[k0 + p]
+            for a in range(D):
+                r[3 * p + a] = x[i * D + a] - x[j * D + a]
+            eta[2 * p] = _matvec_norm(&H[i * D * D], &r[3 * p], &hr[6 * p], D)
+            eta[2 * p + 1] = _matvec_norm(&H[j * D * D], &r[3 * p], &hr[6 * p + 3], D)
+        kernel_eval_block(kind, norm, 2 * nb, eta, w, dw)
+        for p in range(nb):
+            i = pi[k0 + p]
+            j = pj[k0 + p]
+            Fi = 0.0
+            Fj = 0.0
+            if eta[2 * p] > 0.0:
+                _matvec(&H[i * D * D], &hr[6 * p], hh, D)
+                Fi = fabs(dw[2 * p]) * _det(&H[i * D * D], D) * _norm(hh, D) / eta[2 * p]
+            if eta[2 * p + 1] > 0.0:
+                _matvec(&H[j * D * D], &hr[6 * p + 3], hh, D)
+                Fj = fabs(dw[2 * p + 1]) * _det(&H[j * D * D], D) * _norm(hh, D) / eta[2 * p + 1]
+            rb = 0.5 * (rho[i] + rho[j])
+            q = alpha * sqrt(fabs(P[i] - P[j]) / rb) * (eps[i] - eps[j]) * 0.5 * (Fi + Fj) / rb
+            out[i] -= m[j] * q
+            out[j] += m[i] * q
+        k0 += nb
+
+
+def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
+               double alpha, const double[:, ::1] x, const double[:, ::1] H,
+               const double[::1] m, const double[::1] rho, const double[::1] P,
+               const double[::1] eps, double[::1] out):
+    """The artificial-conductivity energy rate of every node into ``out`` (N,), overwritten.
+
+    ``x`` (N, dim), ``H`` (N, dim*dim), ``m``, ``rho``, ``P``, ``eps`` (N,) over the flat
+    numbering; ``pi``/``pj`` the pairs; ``alpha`` the coefficient (see the module header).
+    """
+    if dim < 1 or dim > 3:
+        raise ValueError(f"_sph.conduction: dim must be 1, 2 or 3, got {dim}")
+    cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0], i
+    if pj.shape[0] != npairs:
+        raise ValueError(f"_sph.conduction: pi and pj differ in length "
+                         f"({npairs} and {pj.shape[0]})")
+    _check_rows("x", x.shape[0], n, x.shape[1], dim)
+    _check_rows("H", H.shape[0], n, H.shape[1], dim * dim)
+    for name, arr in (("m", m), ("rho", rho), ("P", P), ("eps", eps), ("out", out)):
+        _check_rows(name, arr.shape[0], n)
+    if n == 0:
+        return
+    cdef int64_t lo = 0, hi = 0
+    for i in range(npairs):
+        lo = pi[i] if pi[i] < lo else lo
+        lo = pj[i] if pj[i] < lo else lo
+        hi = pi[i] if pi[i] > hi else hi
+        hi = pj[i] if pj[i] > hi else hi
+    if lo < 0 or hi >= n:
+        raise ValueError(f"_sph.conduction: pair indices must be in 0..{n - 1}, "
+                         f"got {lo}..{hi}")
+    cdef const int64_t* ppi = &pi[0] if npairs else NULL
+    cdef const int64_t* ppj = &pj[0] if npairs else NULL
+    with nogil:
+        memset(&out[0], 0, n * sizeof(double))
+        if dim == 1:
+            _conduction_pairs(<_D1*> NULL, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
+                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0])
+        elif dim == 2:
+            _conduction_pairs(<_D2*> NULL, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
+                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0])
+        else:
+            _conduction_pairs(<_D3*> NULL, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
+                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0])
