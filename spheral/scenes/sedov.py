@@ -15,7 +15,34 @@ B-spline, 1.51 nodes per h, Courant 0.5, the SPH factory's limited viscosity (Cl
 Cq 4.5). Cylindrical: cubic B-spline, 1 node per h, Courant 0.25, limited viscosity with
 Cl = Cq = 2. Spherical (an addition) uses the cylindrical choices.
 
-One deliberate difference: the density is integrated with the continuity equation
+On the lattice the multi-D blast's entropy lands on the few nodes of the energy spike and
+on the nodes of the lattice lines through them (the diagonal, in the quarter plane): they
+stay hot and underdense, and their pressure drives a jet of nodes along those lines ahead
+of the shock, with density clumps on its flanks, worse as the resolution grows. Turning
+the lattice by 20 degrees turns the jets with it; a node on the origin instead of four
+around it gives jets along the axes and the diagonals; a 10% random jitter of the lattice
+removes them. ``density_update="rigorous_sum"`` (Spheral's Sedov-cylindrical-2d.py) with
+the SPH package's artificial conductivity (``conductivity=1``, Price 2008, which Spheral's
+SPH does not have) removes both: the summed density the clumps (an integrated density does
+not see nodes that crowd together), the conductivity the jets (it spreads the spike's
+entropy to the neighbours of each hot node, so no lattice line keeps it). The price is a
+shock that leads by about one h at low resolution. Measured with CubicSpline, one node per
+h, to the goal time: nodes beyond 1.1 R moving faster than a tenth of the post-shock speed
+/ largest density over the exact peak / binned half-maximum radius over R --
+
+=========================================  ================  ================  ===========
+cylindrical                                n = 25            n = 40            n = 80
+=========================================  ================  ================  ===========
+integrate, conductivity 0 (the default)    --, --, 1.017     43, 3.38, 1.016   160, 9.62
+rigorous_sum, conductivity 0               --                --                165, 1.38
+rigorous_sum, conductivity 1               --, --, 1.067     0, 0.72, 1.051    0, 1.00
+=========================================  ================  ================  ===========
+
+The defaults stay Spheral's choices for now (the scene's shock-position tests hold the
+integrated density's radius); the options give the jet-free blast (examples/sedov2d.py
+uses them).
+
+Planar: the density is integrated with the continuity equation
 (``density_update="integrate"``, one of Spheral's choices) where Spheral's scripts sum
 it: with ``density_update="rigorous_sum"`` (each neighbour's mass spread with the
 neighbour's h) the planar blast runs ahead while the two-node energy spike breaks up, and
@@ -38,7 +65,7 @@ from .base import Option, Problem, Scene, norms
 from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
                             make_integrator, make_kernel, make_viscosity, reflecting, start_up)
 
-__all__ = ["Sedov", "shock_radius"]
+__all__ = ["Sedov", "shock_radius", "blast_shape"]
 
 _DIMS = {"planar": 1, "cylindrical": 2, "spherical": 3}
 # per-geometry defaults of the options given as None (Spheral's Sedov scripts)
@@ -47,6 +74,16 @@ _DEFAULTS = {
     2: {"kernel": "CubicSpline", "n_per_h": 1.0, "cfl": 0.25, "Cl": 2.0, "Cq": 2.0},
     3: {"kernel": "CubicSpline", "n_per_h": 1.0, "cfl": 0.25, "Cl": 2.0, "Cq": 2.0},
 }
+
+
+def default_n_per_h(kernel_name, dim):
+    """Nodes per h for ``kernel_name`` when the option is not given: the geometry's own
+    choice for its default kernel, otherwise 1.51 for the B-splines and 4.01 for the
+    Wendland kernels (whose support is one h), as the sod scene."""
+    d = _DEFAULTS[dim]
+    if kernel_name == d["kernel"]:
+        return d["n_per_h"]
+    return 4.01 if kernel_name.startswith("Wendland") else 1.51
 
 
 def shock_radius(r, rho, rho0=1.0, bin_width=None):
@@ -93,6 +130,46 @@ def shock_radius(r, rho, rho0=1.0, bin_width=None):
     return float(r1 + (d1 - half) / (d1 - d2) * (r2 - r1))
 
 
+def blast_shape(x, v, rho, t, exact, bin_width):
+    r"""Shape measures of a multi-D blast against the similarity solution at time ``t``.
+
+    Parameters
+    ----------
+    x, v : ndarray, shape (n, dim)
+        Node positions and velocities (the quarter plane or octant, origin at the blast).
+    rho : ndarray, shape (n,)
+        Node densities.
+    t : float
+    exact : spheral.analytic.Sedov
+    bin_width : float
+        Radial bin width of the half-maximum radii (the lattice spacing).
+
+    Returns
+    -------
+    dict
+        ``"ahead"``: nodes beyond 1.1 R moving faster than a tenth of the post-shock speed
+        (in cold gas nothing moves ahead of the shock); ``"max_density_ratio"``: the
+        largest density over the exact post-shock peak; ``"sector_radii"``: the
+        half-maximum shock radius (:func:`shock_radius`) of the nodes within 15 degrees of
+        a coordinate axis and of those more than 30 degrees from every axis (the
+        diagonals); ``"sector_spread"``: their difference over R.
+    """
+    x = np.asarray(x, dtype=float)
+    r = np.linalg.norm(x, axis=1)
+    R = exact.shock_radius(t)
+    post = exact.sample(np.array([R * (1.0 - 1e-9)]), t)
+    speed = np.linalg.norm(np.asarray(v, dtype=float), axis=1)
+    ahead = int(np.count_nonzero((r > 1.1 * R) & (speed > 0.1 * post["v"][0])))
+    # angle to the nearest coordinate axis
+    cos_axis = np.max(np.abs(x), axis=1) / np.maximum(r, 1e-300)
+    psi = np.degrees(np.arccos(np.clip(cos_axis, -1.0, 1.0)))
+    radii = {name: shock_radius(r[sel], rho[sel], bin_width=bin_width)
+             for name, sel in (("axis", psi <= 15.0), ("diagonal", psi >= 30.0))}
+    return {"ahead": ahead, "max_density_ratio": float(np.max(rho) / post["rho"][0]),
+            "sector_radii": radii,
+            "sector_spread": abs(radii["axis"] - radii["diagonal"]) / R}
+
+
 class Sedov(Scene):
     """Sedov-Taylor blast; ``geometry`` planar/cylindrical/spherical, ``n`` nodes per unit length."""
 
@@ -107,7 +184,8 @@ class Sedov(Scene):
         Option("goal_radius", 0.8, float, "stop when the exact shock reaches this radius"),
         Option("kernel", None, str, "interpolation kernel (default: NBSpline5 planar, "
                "CubicSpline otherwise)", KERNELS + (None,)),
-        Option("n_per_h", None, float, "nodes per smoothing length (default 1.51 planar, 1 otherwise)"),
+        Option("n_per_h", None, float, "nodes per smoothing length (default 1.51 planar, 1 otherwise "
+               "with the default kernel; 1.51 for another B-spline, 4.01 for a Wendland kernel)"),
         Option("integrator", "CheapSynchronousRK2", str, "time integrator", EXPLICIT_INTEGRATORS),
         Option("cfl", None, float, "Courant factor (default 0.5 planar, 0.25 otherwise)"),
         Option("viscosity", "LimitedMonaghanGingold", str, "artificial viscosity", VISCOSITIES),
@@ -116,6 +194,8 @@ class Sedov(Scene):
         Option("spike_scale", 0.5, float, "width of the energy spike in units of h"),
         Option("density_update", "integrate", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),
+        Option("conductivity", 0.0, float, "artificial conductivity coefficient (Price 2008; "
+               "1 with rigorous_sum removes the multi-D lattice jets)"),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
     )
 
@@ -133,7 +213,8 @@ class Sedov(Scene):
         n = int(p["n"])
         gamma = p["gamma"]
         kernel = make_kernel(pick["kernel"], dim)
-        n_per_h = pick["n_per_h"]
+        n_per_h = (default_n_per_h(pick["kernel"], dim) if p["n_per_h"] is None
+                   else p["n_per_h"])
         dx = 1.0 / n
         axes = [(np.arange(n) + 0.5) * dx] * dim
         x = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
@@ -154,7 +235,7 @@ class Sedov(Scene):
         db = sph.DataBase([nodes])
         Q = make_viscosity(p["viscosity"], kernel, pick["Cl"], pick["Cq"])
         hydro = SPH(db, kernel, Q=Q, cfl=pick["cfl"], compatible_energy=p["compatible_energy"],
-                    density_update=p["density_update"])
+                    density_update=p["density_update"], conductivity=p["conductivity"])
         walls = [self.reflecting(tuple(0.0 for _ in range(dim)), tuple(np.eye(dim)[k]))
                  for k in range(dim)]
         for wall in walls:
@@ -186,4 +267,6 @@ class Sedov(Scene):
                        profiles=profiles,
                        info={"dim": dim, "n_nodes": int(x.shape[0]), "geometry": p["geometry"],
                              "shock_radius": p["goal_radius"], "alpha": exact.alpha,
-                             "kernel": pick["kernel"], "n_per_h": n_per_h})
+                             "kernel": pick["kernel"], "n_per_h": n_per_h,
+                             "density_update": p["density_update"],
+                             "conductivity": p["conductivity"]})

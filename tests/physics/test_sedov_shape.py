@@ -1,0 +1,109 @@
+"""The shape of the multi-D Sedov blast, not only its radius: nothing moves ahead of the
+shock in the cold gas, no density clump far above the exact peak, the same shock radius
+along the axes and along the lattice diagonals, and errors behind the shock that fall as
+the resolution grows (spheral.scenes.sedov.blast_shape).
+
+With the scene's default integrated density and no conductivity the 2D blast drives a jet
+of nodes along the lattice diagonal (43 nodes ahead and a density 3.4x the exact peak at
+n = 40, 160 and 9.6x at n = 80); the summed density with the artificial conductivity
+(FIXED) removes it. The tests of FIXED fail without either option."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from spheral.analytic import Sedov as SedovSolution
+from spheral.scenes.sedov import Sedov, blast_shape
+
+from _sph_helpers import run, scene
+
+FIXED = {"density_update": "rigorous_sum", "conductivity": 1.0}
+
+
+@functools.lru_cache(maxsize=None)
+def shape(geometry, n, density_update="rigorous_sum", conductivity=1.0, **options):
+    problem = scene(Sedov, geometry=geometry, n=n, density_update=density_update,
+                    conductivity=conductivity, **options).build()
+    run(problem)
+    nodes = problem.db.node_lists[0]
+    t = problem.goal_time
+    exact = SedovSolution(problem.info["dim"], gamma=1.4)
+    out = blast_shape(nodes.position.values, nodes.velocity.values, nodes.mass_density[:], t,
+                      exact, 1.0 / n)
+    out["L1"] = {k: v["L1"] for k, v in problem.errors(problem.db, t).items()}
+    return out
+
+
+def test_blast_shape_of_the_exact_profile():
+    """On nodes carrying the exact solution the measures say: nothing ahead, peak ratio 1
+    within the sampling, no spread between the sectors."""
+    exact = SedovSolution(2, gamma=1.4)
+    t = 0.5
+    R = exact.shock_radius(t)
+    g = (np.arange(400) + 0.5) / 400
+    x = np.stack([a.ravel() for a in np.meshgrid(g, g, indexing="ij")], axis=1)
+    r = np.linalg.norm(x, axis=1)
+    s = exact.sample(r, t)
+    v = x * (s["v"] / np.maximum(r, 1e-300))[:, None]
+    out = blast_shape(x, v, s["rho"], t, exact, 1.0 / 400)
+    assert out["ahead"] == 0
+    assert 0.9 < out["max_density_ratio"] <= 1.0
+    assert out["sector_spread"] < 0.005
+    # a jet along the diagonal is seen
+    jet = (np.abs(x[:, 0] - x[:, 1]) < 2e-3) & (r > 1.2 * R)
+    v[jet] = 0.5 * x[jet] / r[jet, None]
+    assert blast_shape(x, v, s["rho"], t, exact, 1.0 / 400)["ahead"] == int(jet.sum())
+
+
+@pytest.mark.parametrize("n", [40, pytest.param(80, marks=pytest.mark.slow)])
+def test_cylindrical_blast_has_no_precursor_and_no_clumps(n):
+    out = shape("cylindrical", n)
+    print("cylindrical", n, out)
+    assert out["ahead"] == 0
+    assert out["max_density_ratio"] < 1.5
+
+
+@pytest.mark.parametrize("n", [40, pytest.param(80, marks=pytest.mark.slow)])
+def test_cylindrical_blast_is_round(n):
+    """Half-maximum shock radius within 15 degrees of an axis and more than 30 degrees from
+    both, within 5% of R of each other (measured: 2.6% at n = 40, 1.2% at n = 80)."""
+    out = shape("cylindrical", n)
+    assert out["sector_spread"] < 0.05
+
+
+@pytest.mark.slow
+def test_cylindrical_errors_fall_with_resolution():
+    """L1 of every field behind the shock, n = 40 against n = 80 (measured: density 0.273
+    -> 0.221, radial velocity 0.032 -> 0.019, pressure 0.020 -> 0.012)."""
+    lo, hi = shape("cylindrical", 40)["L1"], shape("cylindrical", 80)["L1"]
+    for field in lo:
+        assert hi[field] < 0.9 * lo[field], field
+
+
+def test_cylindrical_errors_at_n40():
+    """Regression band at n = 40 (the jetting tree gave density 0.55, pressure 0.073)."""
+    L1 = shape("cylindrical", 40)["L1"]
+    assert L1["mass density"] < 0.30
+    assert L1["radial velocity"] < 0.036
+    assert L1["pressure"] < 0.022
+
+
+@pytest.mark.parametrize("options", [{"conductivity": 0.0},
+                                     {"density_update": "integrate", "conductivity": 0.0}])
+def test_jet_returns_without_the_conductivity(options):
+    """The conductivity is what removes the precursor: without it (summed or integrated
+    density, the latter the scene's default) nodes run ahead of the shock along the
+    diagonal."""
+    out = shape("cylindrical", 40, **options)
+    assert out["ahead"] > 10
+
+
+def test_wendland_kernel_gets_its_own_nodes_per_h():
+    """A Wendland kernel (support one h) with the default n_per_h used to fail at step 0
+    with n_per_h = 1 (no neighbours); the scene now picks 4.01 for it and the run is sane."""
+    problem = scene(Sedov, geometry="cylindrical", n=20, kernel="WendlandC4").build()
+    assert problem.info["n_per_h"] == 4.01
+    run(problem)
+    nodes = problem.db.node_lists[0]
+    assert np.all(np.isfinite(nodes.specific_thermal_energy[:]))
