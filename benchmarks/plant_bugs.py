@@ -1,0 +1,100 @@
+"""Plant plausible physics bugs one at a time and check that the test suite catches each.
+
+Each bug is a one-line change to the Python layer of the installed package. For each, the
+package directory (with its compiled kernels) is copied to a temporary directory, the line
+is changed there, and the chosen tests run in a fresh interpreter with that copy first on
+``sys.path``. A bug is *caught* when at least one test fails; the script prints one line per
+bug and exits 1 if any bug goes unnoticed.
+
+Run:  python benchmarks/plant_bugs.py [--tests PATH ...] [--bug NAME ...]
+(default tests: tests/physics tests/integrators tests/boundaries tests/state; about two
+minutes per bug on two cores).
+"""
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import spheral
+
+# name -> (file inside the package, the exact text, its planted replacement)
+BUGS = {
+    "srk2-trial-full-dt": (
+        "integrators/synchronous_rk2.py",
+        "self.update_state(state, derivs, hdt, t, hdt)",
+        "self.update_state(state, derivs, dt, t, hdt)"),
+    "gradh-omega-dropped": (
+        "physics/hydro/sph.py",
+        "omega = lay.gather_fields(sfields(HFN.omega_gradh))",
+        "omega = self._ones(n)"),
+    "boundary-refresh-skipped": (
+        "boundaries/base.py",
+        "        if s.target is None:\n            return\n        self._check_current(s)",
+        "        if s.target is None or True:\n            return\n        self._check_current(s)"),
+    "Cq-halved": (
+        "physics/hydro/sph.py",
+        "omega, lay.list_id, Q.Cl, Q.Cq,",
+        "omega, lay.list_id, Q.Cl, 0.5 * Q.Cq,"),
+    "Cl-halved": (
+        "physics/hydro/sph.py",
+        "omega, lay.list_id, Q.Cl, Q.Cq,",
+        "omega, lay.list_id, 0.5 * Q.Cl, Q.Cq,"),
+    "compatible-increment-sign": (
+        "physics/hydro/policies.py",
+        "            self._increment.update(state.key(f), state, derivs, multiplier, t, dt)",
+        "            self._increment.update(state.key(f), state, derivs, -multiplier, t, dt)"),
+    "pressure-doubled": (
+        "physics/hydro/sph.py",
+        "P = lay.gather_fields(sfields(HFN.pressure))",
+        "P = 2.0 * lay.gather_fields(sfields(HFN.pressure))"),
+}
+
+DEFAULT_TESTS = ["tests/physics", "tests/integrators", "tests/boundaries", "tests/state"]
+
+
+def plant(name, tests, root):
+    rel, old, new = BUGS[name]
+    src = Path(spheral.__file__).parent
+    with tempfile.TemporaryDirectory() as tmp:
+        dst = Path(tmp) / "spheral"
+        shutil.copytree(src, dst, ignore=shutil.ignore_patterns("__pycache__"))
+        path = dst / rel
+        text = path.read_text()
+        if text.count(old) != 1:
+            return name, "not planted: the line to change is not in the source once"
+        path.write_text(text.replace(old, new))
+        # the copy first on the path, and the working directory (the source tree) not on
+        # it at all (PYTHONSAFEPATH, Python 3.11+)
+        env = dict(os.environ, PYTHONSAFEPATH="1",
+                   PYTHONPATH=tmp + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        check = subprocess.run([sys.executable, "-c", "import spheral; print(spheral.__file__)"],
+                               env=env, capture_output=True, text=True, cwd=root)
+        if not check.stdout.startswith(tmp):
+            return name, f"not planted: the copy was not imported ({check.stdout.strip()})"
+        cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-n", "2", "-p", "no:cacheprovider",
+               *tests]
+        run = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=root)
+        last = (run.stdout.strip().splitlines() or ["(no output)"])[-1]
+        return name, ("caught: " if run.returncode != 0 else "MISSED: ") + last
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tests", nargs="+", default=DEFAULT_TESTS)
+    ap.add_argument("--bug", nargs="+", choices=sorted(BUGS), default=sorted(BUGS))
+    args = ap.parse_args(argv)
+    root = Path(__file__).resolve().parents[1]
+    missed = 0
+    for name in args.bug:
+        name, verdict = plant(name, args.tests, root)
+        missed += verdict.startswith(("MISSED", "not planted"))
+        print(f"{name:<28} {verdict}", flush=True)
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
