@@ -33,8 +33,8 @@ BUGS = {
         "omega = self._ones(n)"),
     "boundary-refresh-skipped": (
         "boundaries/base.py",
-        "        if s.target is None:\n            return\n        self._check_current(s)",
-        "        if s.target is None or True:\n            return\n        self._check_current(s)"),
+        "        self._check_current(s)\n        v = field.all_values\n",
+        "        return\n        v = field.all_values\n"),
     "Cq-halved": (
         "physics/hydro/sph.py",
         "omega, lay.list_id, Q.Cl, Q.Cq,",
