@@ -33,7 +33,7 @@ h, to the goal time: nodes beyond 1.1 R moving faster than a tenth of the post-s
 =========================================  ================  ================  ===========
 cylindrical                                n = 25            n = 40            n = 80
 =========================================  ================  ================  ===========
-integrate, conductivity 0 (the default)    --, --, 1.017     43, 3.38, 1.016   160, 9.62
+integrate, conductivity 0 (the default)    --, --, 1.016     43, 3.38, 1.016   160, 9.62
 rigorous_sum, conductivity 0               --                --                165, 1.38
 rigorous_sum, conductivity 1               --, --, 1.067     0, 0.72, 1.051    0, 1.00
 =========================================  ================  ================  ===========
