@@ -87,9 +87,12 @@ def test_noh_planar_shocked_plateau(integrator):
     assert np.all(np.abs(run_["rho"][sel] / 4.0 - 1.0) < 0.02)
 
 
-def test_noh_planar_reproduces_spheral_reference():
-    """The default setup is Spheral's: its 15 SPH reference norms agree to 5%."""
-    norms = planar("CheapSynchronousRK2")["norms"]
+@pytest.mark.parametrize("integrator", SECOND_ORDER)
+def test_noh_planar_reproduces_spheral_reference(integrator):
+    """The default setup is Spheral's: its 15 SPH reference norms agree to 5% under every
+    second-order integrator (worst measured: 3.0% CheapSynchronousRK2, 3.3%
+    PredictorCorrector, 2.9% SynchronousRK2, 2.1% SynchronousRK4, 3.5% Verlet)."""
+    norms = planar(integrator)["norms"]
     for field, ref in SPHERAL_SPH_NORMS.items():
         for ours, theirs in zip(norms[field], ref):
             assert abs(ours / theirs - 1.0) < 0.05, (field, ours, theirs)

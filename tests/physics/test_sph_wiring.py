@@ -1,0 +1,111 @@
+"""What SPH.evaluate_derivatives hands the compiled pair pass, checked at the package level:
+on a small ghosted 2D state, after SPH.initialize, the hydro acceleration, the energy rate
+and the velocity gradient the package writes equal the numpy reference fed the package's
+own Omega, pressure and sound speed and the viscosity's Cl, Cq and epsilon^2 -- so a
+coefficient, a field or a correction dropped or scaled between the package and the kernel
+fails here, not only in a scene's norm."""
+
+import numpy as np
+import pytest
+
+import spheral as sph
+from spheral.field_names import HydroFieldNames as HFN
+from spheral.kernels import CubicSpline
+from spheral.physics.hydro._layout import refresh_ghosts
+from spheral.physics.viscosity import MonaghanGingoldViscosity
+
+from _sph_helpers import wall
+from _sph_reference import sph_pairs_reference, velocity_gradient_reference
+
+
+def _ghosted_state(gradh, compatible):
+    kernel = CubicSpline(2)
+    n = 9
+    dx = 1.0 / n
+    rng = np.random.default_rng(11)
+    g = (np.arange(n) + 0.5) * dx
+    x = np.stack([a.ravel() for a in np.meshgrid(g, g, indexing="ij")], axis=1)
+    x += rng.uniform(-0.15, 0.15, x.shape) * dx
+    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=2, eos=sph.GammaLawGas(1.4),
+                              n_per_h=1.5, kernel_extent=kernel.kernel_extent)
+    nodes.position.values[...] = x
+    nodes.velocity.values[...] = rng.normal(0.0, 0.3, x.shape)
+    nodes.mass[:] = dx * dx * rng.uniform(0.9, 1.1, x.shape[0])
+    nodes.mass_density[:] = 1.0
+    nodes.specific_thermal_energy[:] = rng.uniform(0.5, 2.0, x.shape[0])
+    nodes.H.values[...] = np.eye(2)[None] / (1.5 * dx)
+    db = sph.DataBase([nodes])
+    Q = MonaghanGingoldViscosity(Cl=1.3, Cq=0.7, epsilon2=0.02)
+    hydro = sph.SPH(db, kernel, Q=Q, gradh=gradh, compatible_energy=compatible,
+                    density_update="rigorous_sum", h_update="fixed")
+    walls = [wall((0.0, 0.0), (1.0, 0.0)), wall((0.0, 0.0), (0.0, 1.0))]
+    for b in walls:
+        hydro.append_boundary(b)
+    packages = hydro.pre_subpackages() + [hydro] + hydro.post_subpackages()
+    for p in packages:
+        p.initialize_problem_startup(db)
+    refresh_ghosts(db, walls)
+    db.update_connectivity_map()
+    state = sph.State(db, packages)
+    derivs = sph.StateDerivatives(db, packages)
+    for p in packages:
+        p.initialize(0.0, 1e-3, db, state, derivs)
+    refresh_ghosts(db, walls, state.all_fields())
+    derivs.zero()
+    for p in packages:
+        p.evaluate_derivatives(0.0, 1e-3, db, state, derivs)
+    return kernel, nodes, db, hydro, state, derivs
+
+
+@pytest.mark.parametrize("gradh", [True, False])
+@pytest.mark.parametrize("compatible", [True, False])
+def test_package_rates_equal_the_reference_fed_the_package_state(gradh, compatible):
+    kernel, nodes, db, hydro, state, derivs = _ghosted_state(gradh, compatible)
+    assert nodes.n_ghost > 0
+    ni = nodes.n_internal
+    cm = db.connectivity_map
+    _, pi, _, pj = cm.pair_arrays()
+    x, v = nodes.position.all_values, nodes.velocity.all_values
+    H, m = nodes.H.all_values, nodes.mass.all_values
+    rho = nodes.mass_density.all_values
+    eps = nodes.specific_thermal_energy.all_values
+    P = hydro.pressure(nodes).all_values
+    cs = hydro.sound_speed(nodes).all_values
+    omega = hydro.omega(nodes).all_values
+    # the package's own fields are what they claim to be
+    np.testing.assert_allclose(P[:ni], nodes.eos.pressure(rho[:ni], eps[:ni]), rtol=1e-14)
+    np.testing.assert_allclose(cs[:ni], nodes.eos.sound_speed(rho[:ni], eps[:ni]), rtol=1e-14)
+    if gradh:
+        assert np.ptp(omega[:ni]) > 1e-3          # Omega differs from 1 on this state
+    ref = sph_pairs_reference(kernel, pi, pj, x, v, H, m, rho, P, cs,
+                              1.0 / omega if gradh else np.ones_like(omega),
+                              np.zeros(x.shape[0], dtype=np.int64), hydro.Q.Cl, hydro.Q.Cq,
+                              hydro.Q.epsilon2)
+    a = derivs[HFN.hydro_acceleration + "|gas"].values
+    e = derivs[HFN.delta_specific_thermal_energy + "|gas"].values
+    g = derivs[HFN.velocity_gradient + "|gas"].values
+    scale = np.abs(ref["DvDt"][:ni]).max()
+    np.testing.assert_allclose(a, ref["DvDt"][:ni], rtol=1e-11, atol=1e-13 * scale)
+    np.testing.assert_allclose(e, ref["DepsDt"][:ni], rtol=1e-11,
+                               atol=1e-13 * np.abs(ref["DepsDt"][:ni]).max())
+    grad = velocity_gradient_reference(kernel, pi, pj, x, v, H, m, rho)
+    np.testing.assert_allclose(g, grad[:ni], rtol=1e-10, atol=1e-12 * np.abs(grad[:ni]).max())
+    if compatible:
+        np.testing.assert_allclose(hydro._pairs.values, ref["pacc"], rtol=1e-11,
+                                   atol=1e-13 * np.abs(ref["pacc"]).max())
+
+
+def test_initialize_sums_density_and_omega_of_the_current_positions():
+    """SPH.initialize (rigorous sum) gives the density of the ghosted lattice sum, each
+    neighbour's mass spread with its own h, and Omega from the grad-h sums."""
+    kernel, nodes, db, hydro, state, derivs = _ghosted_state(True, True)
+    ni = nodes.n_internal
+    _, pi, _, pj = db.connectivity_map.pair_arrays()
+    x, H, m = nodes.position.all_values, nodes.H.all_values, nodes.mass.all_values
+    r = np.linalg.norm(x[pi] - x[pj], axis=1)
+    h_inv = H[:, 0, 0]
+    w = lambda eta, hi: kernel.w(eta) * hi ** 2
+    rho = m * w(np.zeros(len(m)), h_inv)
+    np.add.at(rho, pi, m[pj] * w(r * h_inv[pj], h_inv[pj]))
+    np.add.at(rho, pj, m[pi] * w(r * h_inv[pi], h_inv[pi]))
+    np.testing.assert_allclose(nodes.mass_density[:], rho[:ni], rtol=1e-12)
