@@ -51,7 +51,6 @@ def test_verlet_energy_stays_bounded_for_1000_periods():
     check_bounded(ratio, wh2)
 
 
-@pytest.mark.slow
 def test_verlet_energy_stays_bounded_for_10000_periods():
     ratio, wh2 = run_energy(Verlet, 10000)
     check_bounded(ratio, wh2)

@@ -66,7 +66,6 @@ def test_acoustic_second_order(integrator):
     assert orders[-1] >= 1.85, orders
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("integrator", SECOND_ORDER)
 def test_acoustic_second_order_32_to_512(integrator):
     """N = 32 ... 512: observed orders at least 1.7, the finest pair at least 1.9."""

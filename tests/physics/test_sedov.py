@@ -101,7 +101,6 @@ _SRK2_DRIFT = pytest.mark.xfail(strict=True, reason="SynchronousRK2 + ideal H: t
                                 "the comment above)")
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("integrator", SECOND_ORDER)
 def test_sedov_cylindrical_shock_position_50(integrator):
     """Spheral's resolution, 50 x 50 on the quarter plane."""
@@ -111,7 +110,6 @@ def test_sedov_cylindrical_shock_position_50(integrator):
     assert abs(radius / exact - 1.0) < 0.03
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("integrator", [pytest.param(i, marks=_SRK2_DRIFT)
                                         if i == "SynchronousRK2" else i for i in SECOND_ORDER])
 def test_sedov_planar_shock_position_200(integrator):

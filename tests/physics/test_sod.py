@@ -47,11 +47,15 @@ def test_sod_conserves_energy_and_momentum(integrator):
     assert abs((p1 - p0) / (0.9 * 0.2) - 1.0) < 0.02
 
 
-@pytest.mark.slow
 def test_sod_convergence():
+    """L1(rho) at n = 400, 800, 1600 falls at a rate of at least 0.7 per doubling (measured:
+    4.59e-3, 2.58e-3, 1.44e-3, rates 0.83 and 0.84; first order is the best a shock tube
+    allows)."""
     errs = []
     for n in (400, 800, 1600):
         problem = run(scene(Sod, n=n).build())
         errs.append(problem.errors(problem.db, problem.goal_time)["mass density"]["L1"])
-    print("Sod L1(rho) for n = 400, 800, 1600:", errs)
-    assert errs[0] < 0.01 and errs[1] < errs[0] and errs[2] < errs[1]
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    print("Sod L1(rho) for n = 400, 800, 1600:", errs, "rates", rates)
+    assert errs[0] < 0.01
+    assert np.all(rates >= 0.7), rates
