@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 import spheral as sph
+from spheral.errors import IntegratorError
 from spheral.integrators import BackwardEuler, CVODEIntegrator, ForwardEuler, SynchronousRK2
 from spheral.state import IncrementState
 
@@ -118,7 +119,11 @@ def main(argv=None):
     print(head)
     print("-" * len(head))
     for name, make in methods:
-        runs = [run(make, n, t_end, args.implicit_dt) for _ in range(args.repeat)]
+        try:
+            runs = [run(make, n, t_end, args.implicit_dt) for _ in range(args.repeat)]
+        except IntegratorError as exc:       # an optional dependency is not installed
+            print(f"{name:24s} not run: {exc}")
+            continue
         wall = min(r[0] for r in runs)
         _, steps, evals, err = runs[0]
         print(f"{name:24s} {wall:9.3f} {steps:7d} {evals:8d} {err:10.2e}")

@@ -23,6 +23,7 @@ import numpy as np
 
 import spheral as sph
 from spheral import plugins
+from spheral.errors import IntegratorError
 from spheral.state import IncrementState
 
 OMEGA = 2.0
@@ -119,7 +120,11 @@ def main(argv=None):
     print("-" * len(head))
     for name in plugins.names("spheral.integrators"):
         cls = plugins.load("spheral.integrators", name)
-        elapsed, stats = best(lambda: time_integrator(cls, n, steps, dt), args.repeat)
+        try:
+            elapsed, stats = best(lambda: time_integrator(cls, n, steps, dt), args.repeat)
+        except IntegratorError as exc:       # an optional dependency is not installed
+            print(f"{name:22s} not run: {exc}")
+            continue
         evals = stats["derivative_evaluations"] / steps
         per_step = elapsed / steps
         ratio = per_step / (ref / steps)

@@ -118,8 +118,7 @@ def test_missing_scikit_sundae_is_a_clear_error(monkeypatch, line):
             raise ImportError("No module named 'sksundae'")
         return real_import(name, *args, **kwargs)
 
-    integ = CVODEIntegrator(db, [Decay(nl, vote=0.1)])
     monkeypatch.setattr(builtins, "__import__", no_sundae)
-    with pytest.raises(StepFailedError, match=r"spheral\[implicit\]") as info:
-        integ.step(1.0)
-    assert isinstance(info.value.__cause__, IntegratorError)
+    # refused when the integrator is made, not at its first step
+    with pytest.raises(IntegratorError, match=r"spheral\[implicit\]"):
+        CVODEIntegrator(db, [Decay(nl, vote=0.1)])

@@ -106,6 +106,7 @@ class CVODEIntegrator(ImplicitIntegrator):
     def __init__(self, db, packages=(), *, method="BDF", rtol=1e-6, atol=0.0,
                  linsolver="gmres", krylov_dim=5, max_order=None, max_num_steps=500,
                  **kwargs):
+        _cvode_class()       # a missing scikit-sundae is an error here, before any set-up
         super().__init__(db, packages, rtol=rtol, atol=atol, **kwargs)
         owner = type(self).__name__
         if method not in _METHODS:
