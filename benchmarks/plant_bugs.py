@@ -1,9 +1,9 @@
 """Plant plausible physics bugs one at a time and check that the test suite catches each.
 
 Each bug is a one-line change to the Python layer of the installed package. For each, the
-package directory (with its compiled kernels) is copied to a temporary directory, the line
-is changed there, and the chosen tests run in a fresh interpreter with that copy first on
-``sys.path``. A bug is *caught* when at least one test fails; the script prints one line per
+package directory (with its compiled kernels) and the checkout's tests are copied to a
+temporary directory, the line is changed there, and the chosen tests run there in a fresh
+interpreter, which imports the planted copy. A bug is *caught* when at least one test fails; the script prints one line per
 bug and exits 1 if any bug goes unnoticed.
 
 Run:  python benchmarks/plant_bugs.py [--tests PATH ...] [--bug NAME ...]
@@ -60,6 +60,16 @@ def plant(name, tests, root):
     rel, old, new = BUGS[name]
     src = Path(spheral.__file__).parent
     with tempfile.TemporaryDirectory() as tmp:
+        # a copy of the checkout's test tree beside a copy of the installed package (with its
+        # compiled kernels): pytest puts the copy's root first on sys.path, so the tests
+        # import the planted package and nothing of the original tree
+        for item in ("pyproject.toml", "conftest.py"):
+            if (root / item).exists():
+                shutil.copy2(root / item, tmp)
+        for item in ("tests", "plugins"):
+            if (root / item).exists():
+                shutil.copytree(root / item, Path(tmp) / item,
+                                ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
         dst = Path(tmp) / "spheral"
         shutil.copytree(src, dst, ignore=shutil.ignore_patterns("__pycache__"))
         path = dst / rel
@@ -67,17 +77,14 @@ def plant(name, tests, root):
         if text.count(old) != 1:
             return name, "not planted: the line to change is not in the source once"
         path.write_text(text.replace(old, new))
-        # the copy first on the path, and the working directory (the source tree) not on
-        # it at all (PYTHONSAFEPATH, Python 3.11+)
-        env = dict(os.environ, PYTHONSAFEPATH="1",
-                   PYTHONPATH=tmp + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        env = dict(os.environ, PYTHONPATH=tmp + os.pathsep + os.environ.get("PYTHONPATH", ""))
         check = subprocess.run([sys.executable, "-c", "import spheral; print(spheral.__file__)"],
-                               env=env, capture_output=True, text=True, cwd=root)
+                               env=env, capture_output=True, text=True, cwd=tmp)
         if not check.stdout.startswith(tmp):
             return name, f"not planted: the copy was not imported ({check.stdout.strip()})"
         cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-n", "2", "-p", "no:cacheprovider",
                *tests]
-        run = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=root)
+        run = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tmp)
         last = (run.stdout.strip().splitlines() or ["(no output)"])[-1]
         return name, ("caught: " if run.returncode != 0 else "MISSED: ") + last
 
