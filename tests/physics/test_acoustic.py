@@ -6,6 +6,7 @@ import functools
 import numpy as np
 import pytest
 
+from spheral import plugins
 from spheral.scenes.acoustic import Acoustic, wave_positions
 
 from _sph_helpers import explicit_integrators, run, scene
@@ -55,7 +56,13 @@ def test_wave_positions_resolve_the_perturbed_density():
 
 @pytest.mark.parametrize("integrator", explicit_integrators())
 def test_acoustic_energy_conserved(integrator):
-    assert abs(wave(64, integrator)[1]) < 1e-12
+    """Energy exact, and the wave the forces carry around the box within bounds after one
+    period at N = 64: L1(rho) below 5e-8 of the 1e-6 amplitude's density for the second-order
+    methods (measured 3.3-3.9e-8), 2.5e-7 for ForwardEuler (1.8e-7)."""
+    err, drift = wave(64, integrator)
+    assert abs(drift) < 1e-12
+    order = plugins.load("spheral.integrators", integrator).order
+    assert err < (5e-8 if order >= 2 else 2.5e-7)
 
 
 @pytest.mark.parametrize("integrator", SECOND_ORDER)

@@ -65,12 +65,18 @@ def planar(integrator):
               "P": hydro.pressure(nodes).values, "h": 1.0 / nodes.H.values[:, 0, 0]}
     norms = {k: gridpnorms(x, values[k] - exact[k], 0.05, 0.35) for k in values}
     return {"L1": problem.errors(problem.db, t)["mass density"]["L1"],
-            "energy_drift": _energy(nodes) / E0 - 1.0, "x": x, "rho": rho, "norms": norms}
+            "energy_drift": _energy(nodes) / E0 - 1.0, "x": x, "rho": rho, "norms": norms,
+            "thermal": float(np.sum(nodes.mass[:] * nodes.specific_thermal_energy[:]))}
 
 
 @pytest.mark.parametrize("integrator", explicit_integrators())
 def test_noh_planar_energy_conserved(integrator):
-    assert abs(planar(integrator)["energy_drift"]) < 1e-12
+    """Total energy exact, and the share of it the forces turned into heat: at t = 0.6 the
+    gas that started within 0.8 of the wall is shocked to eps = 1/2, thermal energy 0.4 of
+    the 0.5 (measured 1.0105-1.0115 times that under every integrator)."""
+    run_ = planar(integrator)
+    assert abs(run_["energy_drift"]) < 1e-12
+    assert abs(run_["thermal"] / 0.4 - 1.0) < 0.03
 
 
 @pytest.mark.parametrize("integrator", SECOND_ORDER)
@@ -101,12 +107,21 @@ def test_noh_planar_reproduces_spheral_reference(integrator):
 @pytest.mark.parametrize("integrator", explicit_integrators())
 @pytest.mark.parametrize("geometry,n", [("cylindrical", 20), ("spherical", 8)])
 def test_noh_multid_energy(geometry, n, integrator):
-    """Quarter plane / octant with two / three walls (ghosts of ghosts at the corners)."""
+    """Quarter plane / octant with two / three walls (ghosts of ghosts at the corners):
+    energy exact, and the heat the forces made within a band around its value at these
+    tiny sizes (the exact heat is that of the gas inside 4t/3, at eps = 1/2; measured 1.347-
+    1.368 times it in 2D, 2.12-2.41 in 3D, where a few nodes across the shocked core and the
+    wall heating dominate)."""
     problem = scene(Noh, geometry=geometry, n=n, goal_time=0.2, integrator=integrator).build()
     nodes = problem.db.node_lists[0]
     E0 = _energy(nodes)
     run(problem)
     assert abs(_energy(nodes) / E0 - 1.0) < 1e-10
+    thermal = float(np.sum(nodes.mass[:] * nodes.specific_thermal_energy[:]))
+    r0 = 4.0 * 0.2 / 3.0
+    exact = 0.5 * (np.pi / 4 * r0 ** 2 if geometry == "cylindrical" else np.pi / 6 * r0 ** 3)
+    lo, hi = (1.30, 1.42) if geometry == "cylindrical" else (2.0, 2.55)
+    assert lo < thermal / exact < hi
 
 
 def test_noh_spherical_walls_keep_lattice_density():

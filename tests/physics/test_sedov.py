@@ -59,7 +59,11 @@ def test_goal_time_puts_the_exact_shock_at_goal_radius():
 
 @pytest.mark.parametrize("integrator", explicit_integrators())
 def test_sedov_planar_energy_conserved(integrator):
-    assert abs(blast("planar", 50, integrator)[2]) < 1e-12
+    """Energy exact, and the shock the forces drove within 8% of the similarity solution's
+    radius under every integrator (measured: +0.4 to +2.2% second order, +6.8% ForwardEuler)."""
+    radius, exact, drift = blast("planar", 50, integrator)
+    assert abs(drift) < 1e-12
+    assert abs(radius / exact - 1.0) < 0.08
 
 
 @pytest.mark.parametrize("integrator", SECOND_ORDER)
