@@ -5,7 +5,8 @@ import numpy as np
 from ..errors import SceneError
 
 __all__ = ["as_bool", "make_kernel", "make_viscosity", "make_integrator", "reflecting", "periodic",
-           "start_up", "grid_norms", "KERNELS", "VISCOSITIES", "EXPLICIT_INTEGRATORS"]
+           "start_up", "grid_norms", "lattice_sectors", "KERNELS", "VISCOSITIES",
+           "EXPLICIT_INTEGRATORS"]
 
 KERNELS = ("CubicSpline", "NBSpline4", "NBSpline5", "WendlandC2", "WendlandC4", "WendlandC6")
 VISCOSITIES = ("LimitedMonaghanGingold", "MonaghanGingold", "none")
@@ -101,6 +102,17 @@ def start_up(db, hydro, boundaries):
     if hydro.Q.needs_gradient:
         hydro.Q.initialize_gradient(db, hydro.kernel)
     hydro._started_up = True  # the Controller's start-up (SPH.startup_iteration) is done
+
+
+def lattice_sectors(x):
+    """Masks of the nodes within 15 degrees of a coordinate axis (``"axis"``) and of those
+    more than 30 degrees from every axis (``"diagonal"``): the lattice directions a
+    multi-D shock on a Cartesian lattice can run ahead or lag along."""
+    x = np.asarray(x, dtype=float)
+    r = np.linalg.norm(x, axis=1)
+    cos_axis = np.max(np.abs(x), axis=1) / np.maximum(r, 1e-300)
+    psi = np.degrees(np.arccos(np.clip(cos_axis, -1.0, 1.0)))
+    return {"axis": psi <= 15.0, "diagonal": psi >= 30.0}
 
 
 def grid_norms(x, numerical, exact, rmin=None, rmax=None):

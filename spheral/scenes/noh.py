@@ -34,9 +34,10 @@ import numpy as np
 
 from .base import Option, Problem, Scene, norms
 from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
-                            make_integrator, make_kernel, make_viscosity, reflecting, start_up)
+                            lattice_sectors, make_integrator, make_kernel, make_viscosity,
+                            reflecting, start_up)
 
-__all__ = ["Noh", "noh_density", "noh_post_shock"]
+__all__ = ["Noh", "noh_density", "noh_post_shock", "noh_shape"]
 
 _DIMS = {"planar": 1, "cylindrical": 2, "spherical": 3}
 
@@ -66,6 +67,47 @@ def noh_post_shock(nodes, t, gamma=5.0 / 3.0, inner=0.4, outer=0.8):
     return {"rho": float(np.mean(nodes.mass_density[:][sel])),
             "eps": float(np.mean(nodes.specific_thermal_energy[:][sel])),
             "vr": float(np.mean(vr)), "count": int(np.count_nonzero(sel))}
+
+
+def _crossing_radius(r, vr, bin_width, level=-0.5):
+    """Innermost radius where the binned radial velocity falls below ``level`` (linear
+    interpolation between bins); nan if it never does."""
+    k = np.floor(r / bin_width).astype(np.int64)
+    counts = np.bincount(k)
+    keep = counts > 0
+    rb = np.bincount(k, weights=r)[keep] / counts[keep]
+    vb = np.bincount(k, weights=vr)[keep] / counts[keep]
+    below = np.flatnonzero(vb < level)
+    if below.size == 0 or below[0] == 0:
+        return float("nan")
+    i = int(below[0])
+    return float(rb[i - 1] + (vb[i - 1] - level) / (vb[i - 1] - vb[i]) * (rb[i] - rb[i - 1]))
+
+
+def noh_shape(x, v, rho, t, bin_width, gamma=5.0 / 3.0):
+    r"""Shape measures of a multi-D Noh implosion at time ``t`` (origin at the centre).
+
+    Returns ``{"upstream_disturbed", "max_density_ratio", "sector_radii",
+    "sector_spread"}``: the nodes beyond 1.2 r_s whose velocity differs from the exact
+    inflow :math:`-\hat r` by more than 0.1; the largest density over the exact shocked
+    density :math:`((\gamma+1)/(\gamma-1))^d`; the shock radius (where the radial
+    velocity, binned by ``bin_width``, crosses -1/2) of the nodes near a coordinate axis and
+    near the diagonals (:func:`~spheral.scenes._hydro_common.lattice_sectors`), over r_s;
+    and their difference over r_s.
+    """
+    x = np.asarray(x, dtype=float)
+    v = np.asarray(v, dtype=float)
+    d = x.shape[1]
+    r = np.linalg.norm(x, axis=1)
+    rhat = x / np.maximum(r, 1e-300)[:, None]
+    rs = 0.5 * (gamma - 1.0) * t
+    vr = np.einsum("ka,ka->k", v, rhat)
+    disturbed = (r > 1.2 * rs) & (np.linalg.norm(v + rhat, axis=1) > 0.1)
+    radii = {name: _crossing_radius(r[sel], vr[sel], bin_width) / rs
+             for name, sel in lattice_sectors(x).items()}
+    return {"upstream_disturbed": int(np.count_nonzero(disturbed)),
+            "max_density_ratio": float(np.max(rho) / ((gamma + 1.0) / (gamma - 1.0)) ** d),
+            "sector_radii": radii, "sector_spread": abs(radii["axis"] - radii["diagonal"])}
 
 
 class Noh(Scene):

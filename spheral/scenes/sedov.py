@@ -63,7 +63,8 @@ import numpy as np
 from ..analytic.sedov import Sedov as SedovSolution
 from .base import Option, Problem, Scene, norms
 from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
-                            make_integrator, make_kernel, make_viscosity, reflecting, start_up)
+                            lattice_sectors, make_integrator, make_kernel, make_viscosity,
+                            reflecting, start_up)
 
 __all__ = ["Sedov", "shock_radius", "blast_shape"]
 
@@ -160,11 +161,8 @@ def blast_shape(x, v, rho, t, exact, bin_width):
     post = exact.sample(np.array([R * (1.0 - 1e-9)]), t)
     speed = np.linalg.norm(np.asarray(v, dtype=float), axis=1)
     ahead = int(np.count_nonzero((r > 1.1 * R) & (speed > 0.1 * post["v"][0])))
-    # angle to the nearest coordinate axis
-    cos_axis = np.max(np.abs(x), axis=1) / np.maximum(r, 1e-300)
-    psi = np.degrees(np.arccos(np.clip(cos_axis, -1.0, 1.0)))
     radii = {name: shock_radius(r[sel], rho[sel], bin_width=bin_width)
-             for name, sel in (("axis", psi <= 15.0), ("diagonal", psi >= 30.0))}
+             for name, sel in lattice_sectors(x).items()}
     return {"ahead": ahead, "max_density_ratio": float(np.max(rho) / post["rho"][0]),
             "sector_radii": radii,
             "sector_spread": abs(radii["axis"] - radii["diagonal"]) / R}

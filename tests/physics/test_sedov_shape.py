@@ -107,3 +107,29 @@ def test_wendland_kernel_gets_its_own_nodes_per_h():
     run(problem)
     nodes = problem.db.node_lists[0]
     assert np.all(np.isfinite(nodes.specific_thermal_energy[:]))
+
+
+def test_spherical_blast_has_no_clumps_n20():
+    """Octant, n = 20 (the default scheme reached 2.3x the exact peak): max density 0.47 of
+    the peak with the summed density and the conductivity."""
+    out = shape("spherical", 20)
+    print("spherical 20", out)
+    assert out["max_density_ratio"] < 1.5
+
+
+@pytest.mark.xfail(strict=True, reason="3D at n = 20: 180 nodes beyond 1.1 R move faster than "
+                   "a tenth of the post-shock speed, along the walls, and the axis sector's "
+                   "shock leads the diagonal's by 7% of R: the summed density and the "
+                   "conductivity spread the front over about one h at one node per h")
+def test_spherical_blast_has_no_precursor_n20():
+    out = shape("spherical", 20)
+    assert out["ahead"] == 0 and out["sector_spread"] < 0.05
+
+
+@pytest.mark.slow
+def test_spherical_errors_fall_with_resolution():
+    """n = 20 against 30 (measured: density 0.316 -> 0.241, radial velocity 0.067 -> 0.035,
+    pressure 0.035 -> 0.023)."""
+    lo, hi = shape("spherical", 20)["L1"], shape("spherical", 30)["L1"]
+    for field in lo:
+        assert hi[field] < 0.9 * lo[field], field
