@@ -8,7 +8,7 @@ density grows as (1 + t/r)^(d-1) (Noh 1987, J. Comput. Phys. 72, 78).
 The scene builds nodes, SPH, walls and integrator; this script changes the options, runs it
 and compares with the exact density. What to expect (planar, n = 100, t = 0.6): the shock
 near r = 0.2, the post-shock density close to 4 with SPH's wall heating dip near r = 0, and
-an L1 density error (0.05 < r < 0.35) near 0.054 (Spheral's own SPH: 0.0538), dominated by
+an L1 density error (0.05 < r < 0.35) near 0.051 (Spheral's own SPH: 0.0538), dominated by
 the smeared shock.
 
 Run:  python examples/noh.py [planar|cylindrical|spherical] [n]
