@@ -240,7 +240,8 @@ class IncrementState(FieldUpdatePolicy):
     wildcard_derivs : bool, optional
         If True, accumulate every derivative field on the same node list whose name starts
         with ``"delta " + name`` (e.g. ``"delta velocity hydro"`` and
-        ``"delta velocity gravity"``); if False (default), exactly one must match.
+        ``"delta velocity gravity"``), none at all leaving the field as it is (the spec's
+        accumulation over zero matches); if False (default), exactly one must match.
 
     Raises
     ------
@@ -263,7 +264,11 @@ class IncrementState(FieldUpdatePolicy):
         return [k for k in derivs.keys_with_prefix(INCREMENT_PREFIX + name) if k.endswith(suffix)]
 
     def _derivative(self, key, field, derivs):
+        """The summed derivative values for ``key``, or None: a wildcard policy with no
+        matching derivative on the field's node list leaves the field as it is."""
         dkeys = self.derivative_keys(key, derivs)
+        if not dkeys and self.wildcard_derivs:
+            return None
         if not dkeys:
             raise MissingDerivativeError(
                 f"{type(self).__name__} for {key!r}: no derivative field named "
@@ -288,6 +293,8 @@ class IncrementState(FieldUpdatePolicy):
     def _increment(self, key, state, derivs, multiplier):
         f = state[key]
         df = self._derivative(key, f, derivs)
+        if df is None:
+            return
         flat = _flat(f)
         if _ops.increment(flat, df, multiplier) >= 0:
             raise_nonfinite(key, f, flat + multiplier * df)
@@ -296,7 +303,10 @@ class IncrementState(FieldUpdatePolicy):
         self._increment(key, state, derivs, multiplier)
 
     def serialize_derivatives(self, key, derivs, state):
-        return np.array(self._derivative(key, state[key], derivs), dtype=np.float64, copy=True)
+        df = self._derivative(key, state[key], derivs)
+        if df is None:
+            return np.zeros(_flat(state[key]).shape)
+        return np.array(df, dtype=np.float64, copy=True)
 
 
 class IncrementBoundedState(IncrementState):
@@ -312,6 +322,9 @@ class IncrementBoundedState(IncrementState):
         df = self._derivative(key, f, derivs)
         lo, hi = self.bounds.get(f.node_list)
         flat = _flat(f)
+        if df is None:
+            # no rate: the value stays, clamped as every update of this policy clamps it
+            df = np.zeros(flat.shape)
         if _ops.increment_bounded(flat, df, multiplier, lo, hi) >= 0:
             raise_nonfinite(key, f, flat + multiplier * df)
 

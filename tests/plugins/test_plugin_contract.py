@@ -96,7 +96,8 @@ def test_valid_package_and_combination_pass(db):
 
 
 def test_missing_delta_derivative_names_package_key_node_list(db):
-    pkg = kinematics("hydro")
+    """A non-wildcard increment without its derivative is a contract error."""
+    pkg = kinematics("hydro", velocity_wildcard=False)
     original = pkg._derivs
 
     def derivs(db, dv):
@@ -112,6 +113,24 @@ def test_missing_delta_derivative_names_package_key_node_list(db):
     assert "'delta velocity...'" in problems[0].message
     msg = str(info.value)
     assert "package 'hydro', key 'velocity|dust', node list 'dust'" in msg
+
+
+def test_wildcard_increment_without_a_derivative_is_legal_but_warned(db):
+    """The spec's rule: a wildcard increment with no matching derivative leaves the field
+    on that node list as it is. The check accepts it and warns once, naming the place."""
+    from spheral.integrators import SpheralWarning
+
+    pkg = kinematics("hydro")
+    original = pkg._derivs
+
+    def derivs(db, dv):
+        original(db, dv)
+        dv.remove("delta velocity hydro|dust")
+
+    pkg._derivs = derivs
+    with pytest.warns(SpheralWarning, match=r"package 'hydro', key 'velocity\|dust', node list "
+                      r"'dust'.*leaves the field as it is"):
+        check(pkg, db)
 
 
 def test_non_wildcard_increment_with_two_derivatives_names_both_packages(db):

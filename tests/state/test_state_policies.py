@@ -91,6 +91,32 @@ def test_wildcard_increment_sums_all_matches(dim, kind):
     np.testing.assert_allclose(f.values, expected, rtol=1e-15, atol=1e-15)
 
 
+def test_wildcard_increment_without_a_match_leaves_that_node_list_alone(dim):
+    """Spec: the wildcard accumulates every matching derivative, so with none on a node list
+    it leaves that list's field as it is, while another list's field is incremented; a
+    bounded one still clamps; its serialized rate is zero."""
+    rng, nl, f, state, derivs = _setup(dim, (dim,))
+    other = sph.FluidNodeList("other", n=6, dim=dim)
+    g = sph.Field("q", other, (dim,), fill=2.0)
+    dg = sph.Field("delta q hydro", other, (dim,), fill=3.0)
+    derivs.enroll(dg)
+    state.enroll(f, sph.IncrementState(wildcard_derivs=True))
+    state.enroll(g, sph.IncrementState(wildcard_derivs=True))
+    before = f.values.copy()
+    state.update(derivs, 0.5, 0.0, 0.5)
+    np.testing.assert_array_equal(f.values, before)
+    np.testing.assert_array_equal(g.values, 3.5)
+    policy = sph.IncrementState(wildcard_derivs=True)
+    np.testing.assert_array_equal(policy.serialize_derivatives(state.key(f), derivs, state),
+                                  np.zeros(before.size))
+    # bounded: nothing to add, the bounds still hold
+    h = sph.Field("r", nl, fill=5.0)
+    s2 = sph.State()
+    s2.enroll(h, sph.IncrementBoundedState(0.0, 4.0, wildcard_derivs=True))
+    s2.update(sph.StateDerivatives(), 1.0, 0.0, 1.0)
+    np.testing.assert_array_equal(h.values, 4.0)
+
+
 def test_non_wildcard_requires_exactly_one(dim):
     _, nl, f, state, derivs = _setup(dim, ())
     state.enroll(f, sph.IncrementState())
