@@ -23,6 +23,7 @@ TINY = {
     "bench_noh": ["--n", "6", "--time", "0.05"],
     "bench_sph": ["--sizes", "1e3", "--dims", "1", "2", "--steps", "1", "--repeat", "1"],
     "bench_state": ["--quick"],
+    "bench_step": ["--quick"],
 }
 
 
