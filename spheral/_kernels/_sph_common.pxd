@@ -13,6 +13,7 @@
 #   to code the compiler can pack, instead of calls and data-dependent branches.
 
 from libc.math cimport sqrt, fabs, copysign
+from libc.stdint cimport int64_t
 
 
 cdef enum:
@@ -125,6 +126,24 @@ cdef inline double _matvec_norm(const double* h, const double* r, double* out,
     return sqrt(mag2)
 
 
+cdef inline void _pair_geometry(Py_ssize_t nb, const int64_t* pi, const int64_t* pj,
+                                const double* x, const double* H, double* r, double* hr,
+                                double* eta, int D) noexcept nogil:
+    """Stage 1 of a block of ``nb`` pairs in the general (tensor H) form: for pair p,
+    r = x_i - x_j at ``r[3p]``, H_i r and H_j r at ``hr[6p]`` and ``hr[6p + 3]``, and their
+    norms |H_i r|, |H_j r| at ``eta[2p]`` and ``eta[2p + 1]``."""
+    cdef Py_ssize_t p
+    cdef int64_t i, j
+    cdef int a
+    for p in range(nb):
+        i = pi[p]
+        j = pj[p]
+        for a in range(D):
+            r[3 * p + a] = x[i * D + a] - x[j * D + a]
+        eta[2 * p] = _matvec_norm(&H[i * D * D], &r[3 * p], &hr[6 * p], D)
+        eta[2 * p + 1] = _matvec_norm(&H[j * D * D], &r[3 * p], &hr[6 * p + 3], D)
+
+
 cdef inline double _norm(const double* r, int D) noexcept nogil:
     """|r|."""
     cdef int a
@@ -214,4 +233,23 @@ cdef inline int _check_rows(str name, Py_ssize_t rows, Py_ssize_t need, Py_ssize
         shape = f"({need},)" if ncol < 0 else f"({need}, {ncol})"
         got = f"({rows},)" if ncol < 0 else f"({rows}, {cols})"
         raise ValueError(f"_sph: array {name!r} must have shape {shape} or more rows, got {got}")
+    return 0
+
+
+cdef inline int _check_pairs(str owner, const int64_t[::1] pi, const int64_t[::1] pj,
+                             Py_ssize_t n) except -1:
+    """Raise ValueError unless ``pi`` and ``pj`` have one length and every index is in
+    ``0..n-1`` (``owner`` names the pass in the message)."""
+    cdef Py_ssize_t k, npairs = pi.shape[0]
+    cdef int64_t lo = 0, hi = 0
+    if pj.shape[0] != npairs:
+        raise ValueError(f"_sph.{owner}: pi and pj differ in length ({npairs} and "
+                         f"{pj.shape[0]})")
+    for k in range(npairs):
+        lo = pi[k] if pi[k] < lo else lo
+        lo = pj[k] if pj[k] < lo else lo
+        hi = pi[k] if pi[k] > hi else hi
+        hi = pj[k] if pj[k] > hi else hi
+    if npairs and (lo < 0 or hi >= n):
+        raise ValueError(f"_sph.{owner}: pair indices must be in 0..{n - 1}, got {lo}..{hi}")
     return 0

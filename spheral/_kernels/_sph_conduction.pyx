@@ -23,7 +23,8 @@ from libc.stdint cimport int64_t
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _BLOCK, _det, _matvec, _matvec_norm, _norm, _check_rows)
+    Dim, _D1, _D2, _D3, _BLOCK, _det, _matvec, _norm, _pair_geometry, _check_pairs,
+    _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -35,7 +36,6 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t k0 = 0, nb, p
     cdef int64_t i, j
-    cdef int a
     cdef double r[3 * _BLOCK]           # r of pair p at 3p
     cdef double hr[6 * _BLOCK]          # H_i r at 6p, H_j r at 6p + 3
     cdef double eta[2 * _BLOCK]         # |H_i r| at 2p, |H_j r| at 2p + 1
@@ -47,13 +47,7 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
         nb = npairs - k0
         if nb > _BLOCK:
             nb = _BLOCK
-        for p in range(nb):
-            i = pi[k0 + p]
-            j = pj[k0 + p]
-            for a in range(D):
-                r[3 * p + a] = x[i * D + a] - x[j * D + a]
-            eta[2 * p] = _matvec_norm(&H[i * D * D], &r[3 * p], &hr[6 * p], D)
-            eta[2 * p + 1] = _matvec_norm(&H[j * D * D], &r[3 * p], &hr[6 * p + 3], D)
+        _pair_geometry(nb, &pi[k0], &pj[k0], x, H, r, hr, eta, D)
         kernel_eval_block(kind, norm, 2 * nb, eta, w, dw)
         for p in range(nb):
             i = pi[k0 + p]
@@ -84,25 +78,14 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
     """
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.conduction: dim must be 1, 2 or 3, got {dim}")
-    cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0], i
-    if pj.shape[0] != npairs:
-        raise ValueError(f"_sph.conduction: pi and pj differ in length "
-                         f"({npairs} and {pj.shape[0]})")
+    cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
+    _check_pairs("conduction", pi, pj, n)
     _check_rows("x", x.shape[0], n, x.shape[1], dim)
     _check_rows("H", H.shape[0], n, H.shape[1], dim * dim)
     for name, arr in (("m", m), ("rho", rho), ("P", P), ("eps", eps), ("out", out)):
         _check_rows(name, arr.shape[0], n)
     if n == 0:
         return
-    cdef int64_t lo = 0, hi = 0
-    for i in range(npairs):
-        lo = pi[i] if pi[i] < lo else lo
-        lo = pj[i] if pj[i] < lo else lo
-        hi = pi[i] if pi[i] > hi else hi
-        hi = pj[i] if pj[i] > hi else hi
-    if lo < 0 or hi >= n:
-        raise ValueError(f"_sph.conduction: pair indices must be in 0..{n - 1}, "
-                         f"got {lo}..{hi}")
     cdef const int64_t* ppi = &pi[0] if npairs else NULL
     cdef const int64_t* ppj = &pj[0] if npairs else NULL
     with nogil:

@@ -28,7 +28,8 @@ from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _BLOCK, _det, _inverse, _matvec, _matvec_norm, _times, _check_rows)
+    Dim, _D1, _D2, _D3, _BLOCK, _det, _inverse, _matvec, _pair_geometry, _times, _check_pairs,
+    _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -55,13 +56,7 @@ cdef void _gradient_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
         nb = npairs - k0
         if nb > _BLOCK:
             nb = _BLOCK
-        for p in range(nb):
-            i = pi[k0 + p]
-            j = pj[k0 + p]
-            for a in range(D):
-                r[3 * p + a] = x[i * D + a] - x[j * D + a]
-            eta[2 * p] = _matvec_norm(&H[i * D * D], &r[3 * p], &hr[6 * p], D)
-            eta[2 * p + 1] = _matvec_norm(&H[j * D * D], &r[3 * p], &hr[6 * p + 3], D)
+        _pair_geometry(nb, &pi[k0], &pj[k0], x, H, r, hr, eta, D)
         kernel_eval_block(kind, norm, 2 * nb, eta, w, dw)
         for p in range(nb):
             k = k0 + p
@@ -122,9 +117,7 @@ def velocity_gradient(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.velocity_gradient: dim must be 1, 2 or 3, got {dim}")
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0], DD = dim * dim, i
-    if pj.shape[0] != npairs:
-        raise ValueError(f"_sph.velocity_gradient: pi and pj differ in length "
-                         f"({npairs} and {pj.shape[0]})")
+    _check_pairs("velocity_gradient", pi, pj, n)
     for name, arr in (("x", x), ("v", v)):
         _check_rows(name, arr.shape[0], n, arr.shape[1], dim)
     _check_rows("H", H.shape[0], n, H.shape[1], DD)
@@ -133,15 +126,6 @@ def velocity_gradient(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int
     _check_rows("rho", rho.shape[0], n)
     if n == 0:
         return
-    cdef int64_t lo = 0, hi = 0
-    for i in range(npairs):
-        lo = pi[i] if pi[i] < lo else lo
-        lo = pj[i] if pj[i] < lo else lo
-        hi = pi[i] if pi[i] > hi else hi
-        hi = pj[i] if pj[i] > hi else hi
-    if lo < 0 or hi >= n:
-        raise ValueError(f"_sph.velocity_gradient: pair indices must be in 0..{n - 1}, "
-                         f"got {lo}..{hi}")
     cdef double* det = <double*> malloc(n * sizeof(double))
     cdef double* M = <double*> malloc(n * DD * sizeof(double))
     cdef double* nneigh = <double*> malloc(n * sizeof(double))
