@@ -21,26 +21,31 @@ stay hot and underdense, and their pressure drives a jet of nodes along those li
 of the shock, with density clumps on its flanks, worse as the resolution grows. Turning
 the lattice by 20 degrees turns the jets with it; a node on the origin instead of four
 around it gives jets along the axes and the diagonals; a 10% random jitter of the lattice
-removes them. ``density_update="rigorous_sum"`` (Spheral's Sedov-cylindrical-2d.py) with
-the SPH package's artificial conductivity (``conductivity=1``, Price 2008, which Spheral's
-SPH does not have) removes both: the summed density the clumps (an integrated density does
-not see nodes that crowd together), the conductivity the jets (it spreads the spike's
-entropy to the neighbours of each hot node, so no lattice line keeps it). The price is a
-shock that leads by about one h at low resolution. Measured with CubicSpline, one node per
-h, to the goal time: nodes beyond 1.1 R moving faster than a tenth of the post-shock speed
-/ largest density over the exact peak / binned half-maximum radius over R --
+removes them. A summed density with the SPH package's artificial conductivity
+(``density_update="sum", conductivity=1``; Price 2008, which Spheral's SPH does not have)
+removes both: the summed density the clumps (an integrated density does not see nodes that
+crowd together), the conductivity the jets (it spreads the spike's entropy to the
+neighbours of each hot node, so no lattice line keeps it). The price is a shock that leads
+by about one h at low resolution. Measured with CubicSpline, one node per h, to the goal
+time: nodes beyond 1.1 R moving faster than a tenth of the post-shock speed / largest
+density over the exact peak / binned half-maximum radius over R --
 
-=========================================  ================  ================  ===========
-cylindrical                                n = 25            n = 40            n = 80
-=========================================  ================  ================  ===========
-integrate, conductivity 0 (the default)    --, --, 1.016     43, 3.38, 1.016   160, 9.62
-rigorous_sum, conductivity 0               --                --                165, 1.38
-rigorous_sum, conductivity 1               --, --, 1.067     0, 0.72, 1.051    0, 1.00
-=========================================  ================  ================  ===========
+=======================================  ===============  ===============  ===============
+cylindrical                              n = 25           n = 40           n = 80
+=======================================  ===============  ===============  ===============
+integrate, conductivity 0 (the default)  --, --, 1.016    43, 3.38, 1.016  160, 9.62, --
+rigorous_sum, conductivity 0             21, 1.16, 1.075  --               165, 1.38, --
+rigorous_sum, conductivity 1             14, 0.64, 1.067  0, 0.72, 1.051  0, 1.00, --
+sum, conductivity 1                      6, 0.61, 1.053   0, 0.69, 1.036  0, 0.90, 1.016
+=======================================  ===============  ===============  ===============
 
-The defaults stay Spheral's choices for now (the scene's shock-position tests hold the
-integrated density's radius); the options give the jet-free blast (examples/sedov2d.py
-uses them).
+With ``sum`` and conductivity 1 the density L1 behind the shock is 0.211, 0.217, 0.201,
+0.178, 0.131 at n = 30, 40, 60, 80, 120 (0.55 with the default at n = 40), nothing runs
+ahead from n = 40 on (4 nodes at n = 30, by the walls), and in 3D (n = 20, 30) the clumps
+go (0.45, 0.55 of the peak) but 78 and 93 nodes by the walls still run ahead. The defaults
+stay Spheral's choices for now: the scene's shock-position tests hold the integrated
+density's radius to 3% at n = 25 and 50, which the summed density misses at n = 25. The
+options give the jet-free blast (examples/sedov2d.py uses them).
 
 Planar: the density is integrated with the continuity equation
 (``density_update="integrate"``, one of Spheral's choices) where Spheral's scripts sum

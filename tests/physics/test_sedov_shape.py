@@ -18,11 +18,12 @@ from spheral.scenes.sedov import Sedov, blast_shape
 
 from _sph_helpers import run, scene
 
-FIXED = {"density_update": "rigorous_sum", "conductivity": 1.0}
+FIXED = {"density_update": "sum", "conductivity": 1.0}
 
 
 @functools.lru_cache(maxsize=None)
-def shape(geometry, n, density_update="rigorous_sum", conductivity=1.0, **options):
+def shape(geometry, n, density_update=FIXED["density_update"],
+          conductivity=FIXED["conductivity"], **options):
     problem = scene(Sedov, geometry=geometry, n=n, density_update=density_update,
                     conductivity=conductivity, **options).build()
     run(problem)
@@ -67,33 +68,35 @@ def test_cylindrical_blast_has_no_precursor_and_no_clumps(n):
 @pytest.mark.parametrize("n", [40, pytest.param(80, marks=pytest.mark.slow)])
 def test_cylindrical_blast_is_round(n):
     """Half-maximum shock radius within 15 degrees of an axis and more than 30 degrees from
-    both, within 5% of R of each other (measured: 2.6% at n = 40, 1.2% at n = 80)."""
+    both, within 5% of R of each other (measured: 3.1% at n = 40, 0.8% at n = 80)."""
     out = shape("cylindrical", n)
     assert out["sector_spread"] < 0.05
 
 
 @pytest.mark.slow
 def test_cylindrical_errors_fall_with_resolution():
-    """L1 of every field behind the shock, n = 40 against n = 80 (measured: density 0.273
-    -> 0.221, radial velocity 0.032 -> 0.019, pressure 0.020 -> 0.012)."""
+    """L1 of every field behind the shock, n = 40 against n = 80 (measured: density 0.217
+    -> 0.178, radial velocity 0.022 -> 0.019, pressure 0.010 -> 0.008)."""
     lo, hi = shape("cylindrical", 40)["L1"], shape("cylindrical", 80)["L1"]
     for field in lo:
         assert hi[field] < 0.9 * lo[field], field
 
 
 def test_cylindrical_errors_at_n40():
-    """Regression band at n = 40 (the jetting tree gave density 0.55, pressure 0.073)."""
+    """Regression band at n = 40 (measured 0.217, 0.022, 0.010; the default integrated
+    density without conductivity gives 0.55, 0.044, 0.073)."""
     L1 = shape("cylindrical", 40)["L1"]
-    assert L1["mass density"] < 0.30
-    assert L1["radial velocity"] < 0.036
-    assert L1["pressure"] < 0.022
+    assert L1["mass density"] < 0.24
+    assert L1["radial velocity"] < 0.025
+    assert L1["pressure"] < 0.012
 
 
 @pytest.mark.parametrize("options", [{"conductivity": 0.0},
+                                     {"density_update": "rigorous_sum", "conductivity": 0.0},
                                      {"density_update": "integrate", "conductivity": 0.0}])
 def test_jet_returns_without_the_conductivity(options):
-    """The conductivity is what removes the precursor: without it (summed or integrated
-    density, the latter the scene's default) nodes run ahead of the shock along the
+    """The conductivity is what removes the precursor: without it (either summed density,
+    or the integrated one, the scene's default) nodes run ahead of the shock along the
     diagonal."""
     out = shape("cylindrical", 40, **options)
     assert out["ahead"] > 10
@@ -110,16 +113,16 @@ def test_wendland_kernel_gets_its_own_nodes_per_h():
 
 
 def test_spherical_blast_has_no_clumps_n20():
-    """Octant, n = 20 (the default scheme reached 2.3x the exact peak): max density 0.47 of
+    """Octant, n = 20 (the default scheme reached 2.3x the exact peak): max density 0.45 of
     the peak with the summed density and the conductivity."""
     out = shape("spherical", 20)
     print("spherical 20", out)
     assert out["max_density_ratio"] < 1.5
 
 
-@pytest.mark.xfail(strict=True, reason="3D at n = 20: 180 nodes beyond 1.1 R move faster than "
+@pytest.mark.xfail(strict=True, reason="3D at n = 20: 78 nodes beyond 1.1 R move faster than "
                    "a tenth of the post-shock speed, along the walls, and the axis sector's "
-                   "shock leads the diagonal's by 7% of R: the summed density and the "
+                   "shock leads the diagonal's by 5.0% of R: the summed density and the "
                    "conductivity spread the front over about one h at one node per h")
 def test_spherical_blast_has_no_precursor_n20():
     out = shape("spherical", 20)
@@ -128,8 +131,8 @@ def test_spherical_blast_has_no_precursor_n20():
 
 @pytest.mark.slow
 def test_spherical_errors_fall_with_resolution():
-    """n = 20 against 30 (measured: density 0.316 -> 0.241, radial velocity 0.067 -> 0.035,
-    pressure 0.035 -> 0.023)."""
+    """n = 20 against 30 (measured: density 0.241 -> 0.174, radial velocity 0.056 -> 0.029,
+    pressure 0.025 -> 0.014)."""
     lo, hi = shape("spherical", 20)["L1"], shape("spherical", 30)["L1"]
     for field in lo:
         assert hi[field] < 0.9 * lo[field], field
