@@ -120,6 +120,12 @@ class EquationOfState(ABC):
                 f"{owner}: min_pressure ({min_pressure}) exceeds max_pressure ({max_pressure})"
             )
 
+    def specific_thermal_energy_domain(self):
+        """``(lowest, highest)`` specific thermal energy the equation of state is defined
+        for; the default is every finite value. An integrator refuses an initial state
+        outside it (:class:`~spheral.errors.InitialStateError`)."""
+        return (-np.inf, np.inf)
+
     @abstractmethod
     def pressure(self, rho, eps, out=None):
         """Pressure :math:`P(\\rho, \\varepsilon)`, limited to [min_pressure, max_pressure]."""
@@ -236,6 +242,10 @@ class GammaLawGas(EquationOfState):
         self.k_boltzmann = _number(owner, "k_boltzmann", k_boltzmann, positive=True)
         self.proton_mass = _number(owner, "proton_mass", proton_mass, positive=True)
         super().__init__(min_pressure, max_pressure)
+
+    def specific_thermal_energy_domain(self):
+        """``(0, inf)``: a gamma-law gas has no negative thermal energy."""
+        return (0.0, np.inf)
 
     def __repr__(self):
         return f"GammaLawGas(gamma={self.gamma!r}, mu={self.mu!r})"

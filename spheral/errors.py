@@ -9,6 +9,7 @@ and where possible how to fix it.
 __all__ = [
     "SpheralError",
     "ValidationError",
+    "InitialStateError",
     "FieldError",
     "RegistryKeyError",
     "PolicyError",
@@ -39,6 +40,11 @@ class SpheralError(Exception):
 
 class ValidationError(SpheralError, ValueError):
     """A parameter or argument has the wrong type, shape or range."""
+
+
+class InitialStateError(ValidationError):
+    """The state a run starts from is not physical (non-finite or out-of-domain values, a
+    malformed H, a node outside a boundary): refused before the first step advances it."""
 
 
 class FieldError(SpheralError, ValueError):

@@ -33,6 +33,7 @@ from ..database import DataBase
 from ..errors import StepFailedError, TimeStepError, ValidationError
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
+from ._initial import check_initial_state
 from ._ghosts import GhostsAndConnectivity
 from ._hooks import PackageHooks
 from ._params import TimeControl
@@ -253,6 +254,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._dt_choice = (None, None, None)
         self._where = None           # (hook, package) being run, for error messages
         self._force_ghost_reset = False
+        self._initial_checked = False  # the state of the first step was checked
         self._failure_cause = None   # exception behind the last failed try, if any
         self._ghosts0 = ()
         self._snapshots = {}         # slot -> owned snapshot refilled every step
@@ -381,6 +383,9 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         ------
         ValidationError
             ``max_time`` is not a number greater than :attr:`current_time`.
+        InitialStateError
+            At the first call: the state does not describe a physical start (see
+            :mod:`spheral.integrators._initial`); nothing was changed.
         StepFailedError
             A package or policy raised, a value became NaN/inf, or every try was rejected.
             The state, clock and multiplier are as they were before the call; the cause is
@@ -390,6 +395,9 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         stats = self.stats
         ps = stats["phase_seconds"]
         max_time = self._check_max_time(max_time)
+        if not self._initial_checked:
+            check_initial_state(self.db, self.boundaries)
+            self._initial_checked = True
         self._max_time = max_time
         self._check_vote = None
         self._failure_cause = None
