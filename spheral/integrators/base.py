@@ -255,6 +255,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._where = None           # (hook, package) being run, for error messages
         self._force_ghost_reset = False
         self._initial_checked = False  # the state of the first step was checked
+        self._last_votes = []        # (package, vote, reason) of the last dt selection
         self._failure_cause = None   # exception behind the last failed try, if any
         self._ghosts0 = ()
         self._snapshots = {}         # slot -> owned snapshot refilled every step
@@ -290,6 +291,14 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
             self._append(sub, quiet=True)
         if self.have_physics_package(package):  # a subpackage listed it (cycle)
             return
+        cfl = getattr(package, "cfl", None)
+        if (not self.implicit and isinstance(cfl, (int, float)) and not isinstance(cfl, bool)
+                and cfl > 1.0):
+            warnings.warn(
+                f"{type(self).__name__}: package {package.label()!r} has a Courant factor "
+                f"cfl = {cfl!r} > 1; an explicit method is unstable there (its dt votes allow "
+                "steps longer than a signal crosses a smoothing length)", SpheralWarning,
+                stacklevel=4)
         self._packages.append(package)
         for sub in package.post_subpackages():
             self._append(sub, quiet=True)
@@ -604,8 +613,10 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         t0 = _perf()
         t = self._current_time
         dt, limiter, reason = dt_max, "integrator", "dt_max"
+        votes = self._last_votes = []
         for p in self._packages:
             vote, why = self._vote(p, state, derivs, t)
+            votes.append((p, vote, why))
             if 0.0 < vote < dt:
                 dt, limiter, reason = vote, p, why
         self._where = None
@@ -644,6 +655,14 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
                             state, derivs)
         self._lands = dt >= remaining
         _, self.dt_limiter, self.dt_reason = self._dt_choice
+        if not self._lands and not t + dt > t:
+            votes = "; ".join(f"{p.label()}: {vote!r} ({why})" for p, vote, why in
+                              getattr(self, "_last_votes", ()) if vote > 0.0)
+            raise TimeStepError(
+                f"{self.name}: dt = {dt!r} from {self.dt_limiter} ({self.dt_reason}) does not "
+                f"advance t = {t!r} in floating point: the solution has blown up or a package "
+                f"votes a vanishing step (dt_min = {self._dt_min!r}); the votes: "
+                f"{votes or 'none'}")
         return dt
 
     def dt_check_rejects(self, max_time, state, derivs, dt):

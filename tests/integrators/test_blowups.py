@@ -1,0 +1,81 @@
+"""Blow-ups are explained: a dt that no longer advances the time is a failure that names the
+package, limiter, node and dt of every vote, with the state restored; an explicit method
+with a Courant factor above 1 is warned about when the package is appended."""
+
+import re
+import warnings
+
+import pytest
+
+import spheral as sph
+from spheral import scenes
+from spheral.integrators import SpheralWarning
+from spheral.physics import Physics
+
+
+def test_sod_blowup_names_the_vote_that_stalled_the_clock():
+    """spheral run sod --set cfl=2 --set integrator=ForwardEuler used to end with 'step
+    returned success but the time did not advance'; the SPH acceleration vote (node 335,
+    dt = 1.3e-20) that stalled it was known but not said."""
+    with pytest.warns(SpheralWarning, match="cfl = 2.0 > 1"):
+        problem = scenes.load("sod", cfl=2.0, integrator="ForwardEuler").build()
+    integ = problem.integrator
+    with pytest.raises(sph.StepFailedError) as info:
+        while integ.current_time < problem.goal_time:
+            integ.step(problem.goal_time)
+    assert isinstance(info.value.__cause__, sph.TimeStepError)
+    msg = str(info.value)
+    assert "does not advance t = " in msg
+    assert re.search(r"the votes: SPH: [0-9.e+-]+ \(SPH \w+ limit: node \d+ of node list "
+                     r"'gas'", msg)
+    assert integ.current_cycle < 20
+
+
+class Vanishing(Physics):
+    """No state; votes dt = 1e-30 from t = 1 on (a package gone wrong)."""
+
+    def register_state(self, db, state):
+        pass
+
+    def register_derivatives(self, db, derivs):
+        pass
+
+    def evaluate_derivatives(self, t, dt, db, state, derivs):
+        pass
+
+    def dt(self, db, state, derivs, t):
+        return (0.25 if t < 1.0 else 1e-30), f"vanishing vote at t = {t}"
+
+    def label(self):
+        return "Vanishing"
+
+
+def test_a_vanishing_vote_fails_the_step_and_keeps_the_clock():
+    nl = sph.NodeList("dust", n=2, dim=1)
+    db = sph.DataBase([nl])
+    integ = sph.ForwardEuler(db, [Vanishing()], dt_max=1.0)
+    for _ in range(4):
+        integ.step(10.0)
+    assert integ.current_time == pytest.approx(1.0)
+    with pytest.raises(sph.StepFailedError, match=r"dt = 1e-30 from Vanishing \(vanishing vote "
+                       r"at t = 1.0\) does not advance t = 1.0.*the votes: Vanishing: 1e-30"):
+        integ.step(10.0)
+    assert integ.current_time == pytest.approx(1.0) and integ.current_cycle == 4
+
+
+@pytest.mark.parametrize("name", ["SynchronousRK4", "CheapSynchronousRK2"])
+def test_explicit_method_with_cfl_above_one_warns(name):
+    """spheral run noh --set cfl=3 --set integrator=SynchronousRK4 used to report 'ok' with
+    L1 0.78 (0.055 is normal) and no word about the Courant factor."""
+    with pytest.warns(SpheralWarning, match=r"package 'SPH' has a Courant factor cfl = 3.0 > 1"):
+        scenes.load("noh", n=20, cfl=3.0, integrator=name).build()
+
+
+def test_implicit_method_and_cfl_at_most_one_do_not_warn():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SpheralWarning)
+        scenes.load("noh", n=20, cfl=1.0, integrator="CheapSynchronousRK2").build()
+        problem = scenes.load("noh", n=20).build()
+        hydro = next(p for p in problem.integrator.packages if p.label() == "SPH")
+        hydro.cfl = 3.0
+        sph.BackwardEuler(problem.db, [hydro])
