@@ -69,15 +69,16 @@ class Acoustic(Scene):
     name = "acoustic"
     description = "Linear sound wave around a periodic 1D box, amplitude 1e-6, one period"
     options = (
-        Option("n", 100, int, "number of nodes"),
-        Option("amplitude", 1e-6, float, "relative density amplitude"),
-        Option("gamma", 5.0 / 3.0, float, "ratio of specific heats"),
-        Option("cs", 1.0, float, "sound speed"),
+        Option("n", 100, int, "number of nodes", low=4),
+        Option("amplitude", 1e-6, float, "relative density amplitude", low=0.0, high=0.5),
+        Option("gamma", 5.0 / 3.0, float, "ratio of specific heats", low=1.0, strict_low=True),
+        Option("cs", 1.0, float, "sound speed", low=0.0, strict_low=True),
         Option("kernel", "NBSpline5", str, "interpolation kernel", KERNELS),
-        Option("n_per_h", 2.0, float, "nodes per smoothing length"),
+        Option("n_per_h", 2.0, float, "nodes per smoothing length", low=0.0, strict_low=True),
         Option("integrator", "Verlet", str, "time integrator", EXPLICIT_INTEGRATORS),
-        Option("cfl", 0.35, float, "Courant factor"),
-        Option("goal_time", 1.0, float, "end time (one period for cs = 1)"),
+        Option("cfl", 0.35, float, "Courant factor", low=0.0, strict_low=True),
+        Option("goal_time", 1.0, float, "end time (one period for cs = 1)", low=0.0,
+               strict_low=True),
         Option("viscosity", "LimitedMonaghanGingold", str, "artificial viscosity", VISCOSITIES),
         Option("density_update", "integrate", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),

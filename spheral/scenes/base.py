@@ -5,6 +5,7 @@ returns a :class:`Problem` ready to advance. Built-in scenes and plugin scenes a
 through the ``spheral.scenes`` entry-point group; TOML scene files give the same options.
 """
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -20,8 +21,10 @@ _FALSE = ("0", "false", "no", "off")
 class Option:
     """One scene option: name, default, type (callable converting a string/TOML value), help.
 
-    ``choices``, when given, lists the allowed values (after conversion). A ``bool`` option
-    reads the strings ``true/false``, ``yes/no``, ``on/off`` and ``1/0`` (any case).
+    ``choices``, when given, lists the allowed values (after conversion). ``low`` and
+    ``high``, when given, bound a number (``low`` itself excluded when ``strict_low``); a
+    number outside, or a float that is not finite, is refused naming the option. A ``bool``
+    option reads the strings ``true/false``, ``yes/no``, ``on/off`` and ``1/0`` (any case).
     """
 
     name: str
@@ -29,6 +32,23 @@ class Option:
     type: Callable = float
     help: str = ""
     choices: tuple = None
+    low: Any = None
+    high: Any = None
+    strict_low: bool = False
+
+    def range_problem(self, value):
+        """Why ``value`` (converted, not None) is outside the declared range, or None."""
+        if self.low is None and self.high is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return None
+        if isinstance(value, float) and not math.isfinite(value):
+            return "must be finite"
+        if self.low is not None and (value <= self.low if self.strict_low else value < self.low):
+            return f"must be {'>' if self.strict_low else '>='} {self.low}"
+        if self.high is not None and value > self.high:
+            return f"must be <= {self.high}"
+        return None
 
     def convert(self, value):
         """``value`` converted with :attr:`type` (strings from the command line included)."""
@@ -122,6 +142,9 @@ class Scene:
                 raise SceneError(
                     f"scene {self.name!r}: option {name!r} must be one of {list(opt.choices)}, got {value!r}"
                 )
+            problem = None if value is None else opt.range_problem(value)
+            if problem:
+                raise SceneError(f"scene {self.name!r}: option {name!r} {problem}, got {value!r}")
             params[name] = value
         self.params = params
 

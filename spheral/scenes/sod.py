@@ -21,13 +21,14 @@ class Sod(Scene):
     name = "sod"
     description = "Sod shock tube, gamma 1.4, equal-mass nodes, reflecting walls, t = 0.2"
     options = (
-        Option("n", 400, int, "nodes on the left half [0, 0.5] (n/8 on the right)"),
-        Option("gamma", 1.4, float, "ratio of specific heats"),
+        Option("n", 400, int, "nodes on the left half [0, 0.5] (n/8 on the right)", low=16),
+        Option("gamma", 1.4, float, "ratio of specific heats", low=1.0, strict_low=True),
         Option("kernel", "WendlandC4", str, "interpolation kernel", KERNELS),
-        Option("n_per_h", None, float, "nodes per smoothing length (default: 4.01 Wendland, 1.51 B-spline)"),
+        Option("n_per_h", None, float, "nodes per smoothing length (default: 4.01 Wendland, 1.51 B-spline)",
+               low=0.0, strict_low=True),
         Option("integrator", "SynchronousRK2", str, "time integrator", EXPLICIT_INTEGRATORS),
-        Option("cfl", 0.25, float, "Courant factor"),
-        Option("goal_time", 0.2, float, "end time"),
+        Option("cfl", 0.25, float, "Courant factor", low=0.0, strict_low=True),
+        Option("goal_time", 0.2, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
         Option("density_update", "rigorous_sum", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),

@@ -58,6 +58,7 @@ isotropic with :math:`h = n_{per\\,h}\\,\\Delta x`. Every error names the file, 
 (and its line where it can be found) and the allowed values.
 """
 
+import dataclasses
 import inspect
 import os
 import re
@@ -292,8 +293,8 @@ class TomlScene(Scene):
                 raise source.error("options", str(exc), key=bad, section="options") from exc
             self.name = base_name
             self.options = tuple(
-                Option(o.name, self._base.params.get(o.name, o.default), o.type, o.help,
-                       o.choices) for o in getattr(self._base, "options", ()))
+                dataclasses.replace(o, default=self._base.params.get(o.name, o.default))
+                for o in getattr(self._base, "options", ()))
             self.description = self.description or self._base.description
             self.params = dict(self._base.params)
         else:
