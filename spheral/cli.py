@@ -285,6 +285,23 @@ def _say(args, *lines):
             print(line, flush=True)
 
 
+def _prepare_out(out):
+    """Create the output directory ``out`` and prove it writable, before any work is done:
+    a run whose outputs cannot be written would otherwise be lost at its end."""
+    import tempfile
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"--out {out!r} exists and is not a directory; name a directory")
+    try:
+        os.makedirs(out, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".spheral-probe-"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"--out {out!r} cannot be written ({exc.strerror or exc}); name a "
+                         "writable directory") from None
+    return out
+
+
 def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None):
     """Build ``scene``, advance it, and write the outputs into ``out``.
 
@@ -295,7 +312,7 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
 
     from .errors import PluginError, ValidationError
 
-    out = os.path.abspath(out)
+    out = _prepare_out(os.path.abspath(out))
     try:
         problem = scene.build()
     except (SceneError, PluginError, ValidationError) as exc:

@@ -346,3 +346,29 @@ def test_sod_restart_round_trip(tmp_path, capsys):
             assert a["node_lists/gas"][name][()].tobytes() == \
                 b["node_lists/gas"][name][()].tobytes(), name
     assert summary(second)["errors"] == summary(first)["errors"]
+
+
+def test_out_that_cannot_hold_the_outputs_is_refused_before_the_run(tmp_path, capsys,
+                                                                     oscillator_scene,
+                                                                     monkeypatch):
+    """An --out that cannot be written used to let the whole run execute and then lose it
+    to a PermissionError on summary.json; an existing file gave a raw FileExistsError."""
+    import tempfile
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a directory")
+    built = []
+    monkeypatch.setattr(oscillator_scene, "build",
+                        lambda self, _b=oscillator_scene.build: built.append(1) or _b(self))
+    code, out, err = run(capsys, "run", "oscillator", "--out", str(a_file))
+    assert code == 2 and "exists and is not a directory" in err and "Traceback" not in err
+    code, out, err = run(capsys, "run", "oscillator", "--out", str(a_file / "sub"))
+    assert code == 2 and "cannot be written" in err
+
+    def refuse(*a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "NamedTemporaryFile", refuse)
+    code, out, err = run(capsys, "run", "oscillator", "--out", str(tmp_path / "ro"))
+    assert code == 2 and "cannot be written (Permission denied)" in err
+    assert not built                         # nothing was built, let alone run
