@@ -40,6 +40,9 @@ from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool,
 __all__ = ["Noh", "noh_density", "noh_post_shock", "noh_shape"]
 
 _DIMS = {"planar": 1, "cylindrical": 2, "spherical": 3}
+# nodes per unit length when the option is not given: the 3D octant at 100 would hold 524k
+# nodes and run for over an hour (24: 7.2k nodes, 36 s)
+_DEFAULT_N = {1: 100, 2: 100, 3: 24}
 
 
 def noh_density(r, t, dim, gamma=5.0 / 3.0, rho0=1.0):
@@ -118,7 +121,8 @@ class Noh(Scene):
     options = (
         Option("geometry", "planar", str, "planar (1D), cylindrical (2D) or spherical (3D)",
                tuple(_DIMS)),
-        Option("n", 100, int, "nodes per unit length along each axis", low=2),
+        Option("n", None, int, "nodes per unit length along each axis (default: 100 planar "
+               "and cylindrical, 24 spherical, a run of about 40 s on one core)", low=2),
         Option("gamma", 5.0 / 3.0, float, "ratio of specific heats", low=1.0, strict_low=True),
         Option("kernel", "NBSpline5", str, "interpolation kernel", KERNELS),
         Option("n_per_h", 1.35, float, "nodes per smoothing length", low=0.0, strict_low=True),
@@ -146,7 +150,7 @@ class Noh(Scene):
 
         p = self.params
         dim = _DIMS[p["geometry"]]
-        n = int(p["n"])
+        n = int(_DEFAULT_N[dim] if p["n"] is None else p["n"])
         gamma = p["gamma"]
         kernel = make_kernel(p["kernel"], dim)
         dx = 1.0 / n
@@ -193,4 +197,4 @@ class Noh(Scene):
 
         return Problem(db=db, integrator=integ, goal_time=p["goal_time"], errors=errors,
                        profiles=profiles, info={"dim": dim, "n_nodes": int(x.shape[0]),
-                                                "geometry": p["geometry"]})
+                                                "geometry": p["geometry"], "n": n})

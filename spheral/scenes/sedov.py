@@ -74,6 +74,9 @@ from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool,
 __all__ = ["Sedov", "shock_radius", "blast_shape"]
 
 _DIMS = {"planar": 1, "cylindrical": 2, "spherical": 3}
+# nodes per unit length when the option is not given (the 3D octant at 50: 65k nodes and
+# minutes; at 40 it takes 130 s)
+_DEFAULT_N = {1: 50, 2: 50, 3: 30}
 # per-geometry defaults of the options given as None (Spheral's Sedov scripts)
 _DEFAULTS = {
     1: {"kernel": "NBSpline5", "n_per_h": 1.51, "cfl": 0.5, "Cl": None, "Cq": None},
@@ -181,7 +184,8 @@ class Sedov(Scene):
     options = (
         Option("geometry", "planar", str, "planar (1D), cylindrical (2D) or spherical (3D)",
                tuple(_DIMS)),
-        Option("n", 50, int, "nodes per unit length along each axis", low=2),
+        Option("n", None, int, "nodes per unit length along each axis (default: 50 planar and "
+               "cylindrical, 30 spherical)", low=2),
         Option("gamma", 1.4, float, "ratio of specific heats", low=1.0, strict_low=True),
         Option("E", 1.0, float, "blast energy of the whole (unmirrored) flow", low=0.0,
                strict_low=True),
@@ -220,7 +224,7 @@ class Sedov(Scene):
         dim = _DIMS[p["geometry"]]
         d = _DEFAULTS[dim]
         pick = {k: (d[k] if p[k] is None else p[k]) for k in d}
-        n = int(p["n"])
+        n = int(_DEFAULT_N[dim] if p["n"] is None else p["n"])
         gamma = p["gamma"]
         kernel = make_kernel(pick["kernel"], dim)
         n_per_h = (default_n_per_h(pick["kernel"], dim) if p["n_per_h"] is None
@@ -275,7 +279,8 @@ class Sedov(Scene):
 
         return Problem(db=db, integrator=integ, goal_time=goal_time, errors=errors,
                        profiles=profiles,
-                       info={"dim": dim, "n_nodes": int(x.shape[0]), "geometry": p["geometry"],
+                       info={"dim": dim, "n": n, "n_nodes": int(x.shape[0]),
+                             "geometry": p["geometry"],
                              "shock_radius": p["goal_radius"], "alpha": exact.alpha,
                              "kernel": pick["kernel"], "n_per_h": n_per_h,
                              "density_update": p["density_update"],

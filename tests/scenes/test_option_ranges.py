@@ -59,3 +59,16 @@ def test_command_line_refuses_before_running(tmp_path):
     assert r.returncode != 0
     assert "option 'n' must be >= 2, got 0" in r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("scene,geometry,n", [("noh", "planar", 100), ("noh", "cylindrical", 100),
+                                              ("noh", "spherical", 24), ("sedov", "planar", 50),
+                                              ("sedov", "cylindrical", 50),
+                                              ("sedov", "spherical", 30)])
+def test_resolution_defaults_per_geometry(scene, geometry, n):
+    """`spheral run noh --set geometry=spherical` used to keep the 1D default n = 100 and
+    build 524k nodes for an hour-long run; each geometry now has its own default (3D: a run
+    of about 36 s for either scene), and an explicit n is kept."""
+    problem = scenes.load(scene, geometry=geometry).build()
+    assert problem.info["n"] == n
+    assert scenes.load(scene, geometry=geometry, n=12).build().info["n"] == 12
