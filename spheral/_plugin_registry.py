@@ -43,6 +43,36 @@ def canonical_distribution_name(name):
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+_HOST = []   # the host distribution's canonical name, once found (refresh() forgets it)
+
+
+def host_distribution():
+    """Canonical name of the distribution that provides the installed ``spheral`` package.
+
+    Read from the installed metadata (``importlib.metadata.packages_distributions``), not
+    assumed: the distribution may be renamed while the import name stays. Where several
+    distributions claim the import name, the host is one that registers entry points of
+    spheral's own modules; without metadata, ``"spheral"``.
+    """
+    if _HOST:
+        return _HOST[0]
+    try:
+        providers = importlib.metadata.packages_distributions().get("spheral", [])
+    except Exception:  # pragma: no cover - broken metadata on the path
+        providers = []
+    names = sorted({canonical_distribution_name(p) for p in providers})
+    if len(names) > 1:
+        def own(dist):
+            try:
+                eps = importlib.metadata.distribution(dist).entry_points
+            except Exception:  # pragma: no cover
+                return False
+            return any(ep.group in GROUPS and ep.value.startswith("spheral.") for ep in eps)
+        names = [n for n in names if own(n)] or names
+    _HOST[:] = [names[0] if names else CORE_DISTRIBUTION]
+    return _HOST[0]
+
+
 def autoload_enabled():
     """True unless ``SPHERAL_DISABLE_PLUGIN_AUTOLOAD`` is set to a value other than ``"0"``."""
     value = os.environ.get(AUTOLOAD_ENV, "")
@@ -73,7 +103,8 @@ class _Candidate(NamedTuple):
 
     @property
     def builtin(self):
-        return canonical_distribution_name(self.distribution) == CORE_DISTRIBUTION
+        return canonical_distribution_name(self.distribution) in (host_distribution(),
+                                                                  CORE_DISTRIBUTION)
 
     def describe(self):
         version = f" {self.version}" if self.version else ""
@@ -176,6 +207,7 @@ class PluginRegistry:
         self._discovered = {}  # group -> {name: [_Candidate, ...]}
         self._loaded = {}      # (group, name, distribution, value) -> object
         self._runtime = {}     # group -> {name: object}
+        self._warned = set()   # (group, name) whose shadowing plugin was warned about
 
     # -- discovery ------------------------------------------------------------------------
 
@@ -221,6 +253,8 @@ class PluginRegistry:
         with self._lock:
             self._discovered.clear()
             self._loaded.clear()
+            self._warned.clear()
+            _HOST.clear()
 
     # -- queries --------------------------------------------------------------------------
 
@@ -274,9 +308,31 @@ class PluginRegistry:
             runtime = self._runtime.get(group, {})
             if name in runtime:
                 return runtime[name]
-            cands = self._visible(group).get(name)
+            visible = self._visible(group)
+            cands = visible.get(name)
+            if not cands and ":" in name:
+                # "distribution:name": the entry point of one distribution, by its name
+                dist, bare = name.split(":", 1)
+                cands = [c for c in visible.get(bare, ())
+                         if canonical_distribution_name(c.distribution)
+                         == canonical_distribution_name(dist)]
             if not cands:
                 raise self._not_found(group, name)
+            host = [c for c in cands if c.builtin]
+            if len(cands) > 1 and len(host) == 1:
+                others = [c for c in cands if not c.builtin]
+                import warnings
+
+                from .integrators._warnings import SpheralWarning
+                if (group, name) not in self._warned:
+                    self._warned.add((group, name))
+                    warnings.warn(SpheralWarning(
+                        f"plugin name {name!r} in group {group!r} is also offered by "
+                        + "; ".join(c.describe() for c in others)
+                        + f"; spheral's own {name!r} is used, the other is reachable as "
+                        + ", ".join(repr(f"{c.distribution}:{name}") for c in others)),
+                        stacklevel=3)
+                cands = host
             if len(cands) > 1:
                 listing = "; ".join(c.describe() for c in cands)
                 err = PluginError(
@@ -292,7 +348,11 @@ class PluginRegistry:
                 return self._loaded[cache_key]
             try:
                 obj = cand.entry_point.load()
-            except Exception as exc:
+            except KeyboardInterrupt:
+                raise
+            except BaseException as exc:
+                # anything a plugin's import does, SystemExit included, is its failure,
+                # not the host's
                 fix = (f"fix or uninstall {cand.distribution!r}"
                        if not cand.builtin else "reinstall spheral")
                 raise _entry_point_error(

@@ -257,3 +257,50 @@ def test_validators_are_pluggable_per_group():
         registry.register(SCENES, "t", 1)
     with pytest.raises(PluginError, match="unknown plugin group 'spheral.physics'"):
         registry.names("spheral.physics")
+
+
+def test_a_plugin_cannot_shadow_a_built_in(fake_site):
+    """A package that registers 'sod' used to disable the built-in ('offered by 2 entry
+    points'). The host's own entry point wins, with a warning naming the other
+    distribution, whose object stays reachable as 'distribution:name'."""
+    from spheral.integrators import SpheralWarning
+    from spheral.scenes.sod import Sod
+
+    b = scene_module(fake_site, "b")
+    fake_site.add_distribution("shadow-scenes", "1.0", {SCENES: {"sod": f"{b}:tube"}})
+    with pytest.warns(SpheralWarning, match=r"'sod' in group 'spheral.scenes' is also offered "
+                      r"by .*'shadow-scenes'.*reachable as 'shadow-scenes:sod'"):
+        assert plugins.load(SCENES, "sod") is Sod
+    assert plugins.load(SCENES, "shadow-scenes:sod")() == {"scene": "tube"}
+    assert plugins.load(SCENES, "Shadow_Scenes:sod")() == {"scene": "tube"}
+    with pytest.raises(PluginError, match="no plugin named 'nobody:sod'"):
+        plugins.load(SCENES, "nobody:sod")
+
+
+def test_the_host_is_the_distribution_that_provides_the_package(monkeypatch):
+    """Recognised from the installed metadata, not by a hard-coded name (the distribution
+    is to be renamed while the import name stays)."""
+    import importlib.metadata
+
+    from spheral import _plugin_registry as reg
+
+    monkeypatch.setattr(importlib.metadata, "packages_distributions",
+                        lambda: {"spheral": ["PySpheral"], "numpy": ["numpy"]})
+    plugins.refresh()
+    try:
+        assert reg.host_distribution() == "pyspheral"
+    finally:
+        monkeypatch.undo()
+        plugins.refresh()
+    assert reg.host_distribution() == "spheral"
+
+
+def test_system_exit_at_plugin_import_is_contained(fake_site):
+    """A plugin module that raised SystemExit at import killed `spheral` with rc 2 and no
+    output; it is now that plugin's load failure, naming distribution and entry point."""
+    mod = fake_site.add_module(fake_site.module_name("exits"), "raise SystemExit(2)\n")
+    fake_site.add_distribution("exit-scenes", "0.1", {SCENES: {"quits": f"{mod}:tube"}})
+    with pytest.raises(PluginError, match=r"'quits'.*'exit-scenes'.*failed to import: "
+                       r"SystemExit: 2"):
+        plugins.load(SCENES, "quits")
+    assert plugins.load(SCENES, "sod") is not None     # the others are unaffected
