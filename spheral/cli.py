@@ -526,8 +526,10 @@ def _cmd_restart(argv):
             "`spheral run`); continue it from the script that built the problem with "
             "Controller(integrator, restore=FILE)")
     scene = rebuild_scene(meta["scene"])
-    out = args.out or meta.get("out") or os.path.dirname(os.path.dirname(
-        os.path.abspath(args.file)))
+    # by default the run directory that holds the restart file (OUT/restart/FILE), not the
+    # directory recorded in the file: a copied run must not write into the original
+    here = os.path.dirname(os.path.abspath(args.file))
+    out = args.out or (os.path.dirname(here) if os.path.basename(here) == "restart" else here)
     return run_problem(scene, out, args, argv=["restart", *argv], restart_file=args.file,
                        restart_meta=meta)
 

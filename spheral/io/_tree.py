@@ -208,6 +208,11 @@ def atomic_write(path, fill):
             f.flush()
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
+        # mkstemp makes the file 0600; the finished file gets the mode any new file would
+        # have under the process's umask, as summary.json does
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
         os.replace(tmp, path)
     except BaseException:
         try:

@@ -372,3 +372,37 @@ def test_out_that_cannot_hold_the_outputs_is_refused_before_the_run(tmp_path, ca
     code, out, err = run(capsys, "run", "oscillator", "--out", str(tmp_path / "ro"))
     assert code == 2 and "cannot be written (Permission denied)" in err
     assert not built                         # nothing was built, let alone run
+
+
+def test_restart_of_a_copied_run_writes_into_the_copy(tmp_path, capsys, oscillator_scene):
+    """`spheral restart COPY/restart/x.h5` without --out used the absolute path stored in
+    the file and overwrote the original run's summary.json and final.h5."""
+    import shutil
+
+    first = tmp_path / "first"
+    code, _, err = run(capsys, "run", "oscillator", "--out", str(first), "--restart-every",
+                       "4", "--no-plot")
+    assert code == 0, err
+    original = (first / "summary.json").read_bytes()
+    copy = tmp_path / "copy"
+    shutil.copytree(first, copy)
+    restart = sorted((copy / "restart").glob("*.h5"))[1]
+    code, _, err = run(capsys, "restart", str(restart))
+    assert code == 0, err
+    assert (first / "summary.json").read_bytes() == original
+    assert summary(copy)["restarted_from"] == str(restart)
+
+
+def test_output_files_follow_the_umask(tmp_path, capsys, oscillator_scene):
+    """final.h5 and the restarts were created 0600 while summary.json was 0644."""
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "run"
+        code, _, err = run(capsys, "run", "oscillator", "--out", str(out), "--restart-every",
+                           "4", "--no-plot")
+        assert code == 0, err
+    finally:
+        os.umask(old)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in [out / "summary.json", out / "final.h5",
+                                                        *sorted((out / "restart").glob("*.h5"))]}
+    assert set(modes.values()) == {0o644}, modes
