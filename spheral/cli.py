@@ -342,11 +342,12 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
                       snapshot_base=os.path.join(out, "snapshots", name),
                       print_stats=not args.quiet, restore=restart_file)
     status, error = "ok", None
+    files = {}
     try:
         ctrl.advance(goal, max_steps=args.max_steps)
     except Exception as exc:
         status, error = "failed", exc
-    files = {}
+        files = _write_failed_state(ctrl, out)
     if error is None:
         try:
             files = _write_outputs(ctrl, problem, scene, out, plot)
@@ -359,8 +360,10 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     if error is not None:
         if getattr(args, "debug", False):
             traceback.print_exception(error)
+        kept = (f"; the last good state is in {files['failed_state']}, which `spheral "
+                "restart` continues" if files.get("failed_state") else "")
         print(f"spheral run: failed: {_one_line(error)} (summary: "
-              f"{os.path.join(out, 'summary.json')})", file=sys.stderr)
+              f"{os.path.join(out, 'summary.json')}{kept})", file=sys.stderr)
         return EXIT_FAILURE
     _print_result(args, summary, out)
     return EXIT_OK
@@ -370,6 +373,18 @@ def _fmt_params(params):
     if not params:
         return ""
     return "(" + ", ".join(f"{k}={v}" for k, v in params.items()) + ")"
+
+
+def _write_failed_state(ctrl, out):
+    """After a failed step (the state is that of the beginning of the failed step, the last
+    good one), write it as a restart file ``failed.h5`` in ``out``; ``{}`` if it cannot be
+    written (the error of the run is what is reported)."""
+    from .io.restart import rank_path
+
+    try:
+        return {"failed_state": ctrl.write_restart(rank_path(os.path.join(out, "failed.h5")))}
+    except Exception:  # pragma: no cover - e.g. a state that cannot be serialised
+        return {}
 
 
 def _write_outputs(ctrl, problem, scene, out, plot):

@@ -197,6 +197,13 @@ def test_failed_run_exits_1_with_one_line(tmp_path, capsys, exploding_scene):
     s = summary(out)
     assert s["status"] == "failed" and "pressure went negative" in s["error"]
     assert s["steps"] == 3 and s["errors"] == {}
+    # the last good state is kept as a restart file, and the message says where
+    from spheral.io.restart import read_restart
+
+    assert s["files"]["failed_state"] == str(out / "failed.h5")
+    assert f"the last good state is in {out / 'failed.h5'}" in lines[0]
+    kept = read_restart(out / "failed.h5")
+    assert kept.cycle == 3
 
 
 def test_debug_shows_the_traceback(tmp_path, capsys, exploding_scene):
