@@ -31,6 +31,8 @@ import traceback
 __all__ = ["main", "write_summary", "run_problem"]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+#: a run stopped early on request (SIGTERM, --max-wall) with a restart file written
+EXIT_STOPPED = 3
 
 
 class UsageError(Exception):
@@ -58,6 +60,9 @@ def _common_run_flags(p):
     p.add_argument("--snapshot-every", type=int, metavar="K",
                    help="write an HDF5 snapshot every K cycles (0: never)")
     p.add_argument("--max-steps", type=int, metavar="N", help="stop after N steps")
+    p.add_argument("--max-wall", metavar="HH:MM[:SS]",
+                   help="wall-clock budget: near its end the run writes a restart file and "
+                        f"stops with exit status {EXIT_STOPPED} (as on SIGTERM)")
     p.add_argument("--no-plot", action="store_true", help="do not write profiles.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="print only the result lines")
@@ -267,6 +272,67 @@ def _check_flags(args):
             raise UsageError(f"--{flag.replace('_', '-')} must be >= 0, got {v}")
     if args.goal_time is not None and not (math.isfinite(args.goal_time) and args.goal_time > 0):
         raise UsageError(f"--goal-time must be a positive number, got {args.goal_time}")
+    args.max_wall_seconds = _wall_budget(getattr(args, "max_wall", None))
+
+
+def _wall_budget(text):
+    """Seconds of an ``HH:MM`` or ``HH:MM:SS`` budget (None for None)."""
+    if text is None:
+        return None
+    parts = str(text).split(":")
+    try:
+        if len(parts) not in (2, 3) or any(not p.isdigit() for p in parts):
+            raise ValueError
+        h, m, s = (int(p) for p in (parts + ["0"])[:3])
+        if m >= 60 or s >= 60:
+            raise ValueError
+    except ValueError:
+        raise UsageError(f"--max-wall expects HH:MM or HH:MM:SS, got {text!r}") from None
+    return 3600.0 * h + 60.0 * m + s
+
+
+class _StopRequests:
+    """The stop requests of a command-line run: SIGTERM (what batch schedulers send before
+    they kill a job) and the end of the --max-wall budget, asked before every step."""
+
+    def __init__(self, budget):
+        import time
+
+        self._clock = time.monotonic
+        self.budget = budget
+        self.start = self._clock()
+        self.asked = 0
+        self.signalled = False
+        self._previous = None
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._on_term)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)
+        return False
+
+    def _on_term(self, signum, frame):
+        self.signalled = True
+
+    def __call__(self, ctrl):
+        self.asked += 1
+        if self.signalled:
+            return "SIGTERM"
+        if self.budget is not None:
+            elapsed = self._clock() - self.start
+            per_step = elapsed / max(self.asked - 1, 1)
+            if elapsed + 2.0 * per_step >= self.budget:
+                return f"the --max-wall budget ({self.budget:g} s; {elapsed:.1f} s used)"
+        return None
 
 
 def _safe(name):
@@ -343,11 +409,26 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
                       print_stats=not args.quiet, restore=restart_file)
     status, error = "ok", None
     files = {}
+    stops = _StopRequests(getattr(args, "max_wall_seconds", None))
+    ctrl.stop_request = stops
     try:
-        ctrl.advance(goal, max_steps=args.max_steps)
+        with stops:
+            ctrl.advance(goal, max_steps=args.max_steps)
     except Exception as exc:
         status, error = "failed", exc
         files = _write_failed_state(ctrl, out)
+    if error is None and ctrl.stopped:
+        status = "stopped"
+        files = {"restart": ctrl.write_restart()}
+        summary = build_summary(ctrl, problem, scene, status=status, files=files,
+                                goal_time=goal)
+        summary["stopped_by"] = ctrl.stopped
+        if _is_root():
+            write_summary(os.path.join(out, "summary.json"), summary)
+        print(f"spheral run: stopped by {ctrl.stopped} at cycle {ctrl.cycle}, t={ctrl.time:.6g}; "
+              f"restart file {files['restart']} (continue with: spheral restart "
+              f"{files['restart']})", file=sys.stderr)
+        return EXIT_STOPPED
     if error is None:
         try:
             files = _write_outputs(ctrl, problem, scene, out, plot)
@@ -379,10 +460,8 @@ def _write_failed_state(ctrl, out):
     """After a failed step (the state is that of the beginning of the failed step, the last
     good one), write it as a restart file ``failed.h5`` in ``out``; ``{}`` if it cannot be
     written (the error of the run is what is reported)."""
-    from .io.restart import rank_path
-
     try:
-        return {"failed_state": ctrl.write_restart(rank_path(os.path.join(out, "failed.h5")))}
+        return {"failed_state": ctrl.write_restart(os.path.join(out, "failed.h5"))}
     except Exception:  # pragma: no cover - e.g. a state that cannot be serialised
         return {}
 

@@ -171,6 +171,12 @@ class Controller:
                  initialize=True, restore=None, iterate_h=True, history=True,
                  print_stats=True, stream=None, metadata=None, snapshot_step=None,
                  snapshot_base=None):
+        #: ``stop_request(controller) -> reason or None``, asked before every step of
+        #: :meth:`advance`: a reason stops the loop there (:attr:`stopped` holds it), with
+        #: the state that of a completed step. The command line uses it for SIGTERM and
+        #: ``--max-wall``.
+        self.stop_request = None
+        self.stopped = None
         for attr in ("db", "packages", "step", "current_time", "current_cycle"):
             if not hasattr(integrator, attr):
                 raise ValidationError(
@@ -476,6 +482,11 @@ class Controller:
             while not self._done(goal_time):
                 if max_steps is not None and self._steps_taken - start_steps >= max_steps:
                     break
+                if self.stop_request is not None:
+                    why = self.stop_request(self)
+                    if why:
+                        self.stopped = why
+                        break
                 t_before, c_before = self.time, self.cycle
                 ok = integ.step(goal_time)
                 if ok is False:

@@ -413,3 +413,54 @@ def test_output_files_follow_the_umask(tmp_path, capsys, oscillator_scene):
     modes = {p.name: p.stat().st_mode & 0o777 for p in [out / "summary.json", out / "final.h5",
                                                         *sorted((out / "restart").glob("*.h5"))]}
     assert set(modes.values()) == {0o644}, modes
+
+
+def _spheral(*argv, **kw):
+    return subprocess.Popen([sys.executable, "-m", "spheral.cli", *argv],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_sigterm_and_max_wall_stop_with_a_restart_that_continues(tmp_path):
+    """SIGTERM (what batch schedulers send before they kill a job) and the end of a
+    --max-wall budget stop the run at a completed step, write a restart file and exit with
+    status 3; `spheral restart` of it ends where the uninterrupted run ends."""
+    import signal
+    import time
+
+    args = ["sod", "--set", "n=1600", "--no-progress", "--no-plot", "--quiet"]
+    whole = tmp_path / "whole"
+    p = _spheral("run", *args, "--out", str(whole))
+    assert p.wait(timeout=300) == 0, p.stderr.read()
+
+    term = tmp_path / "term"
+    p = _spheral("run", *args, "--out", str(term), "--restart-every", "100")
+    deadline = time.monotonic() + 120
+    while not list(term.glob("restart/*.h5")) and time.monotonic() < deadline:
+        time.sleep(0.05)                             # the loop runs: the handler is in place
+    p.send_signal(signal.SIGTERM)
+    code = p.wait(timeout=120)
+    err = p.stderr.read()
+    assert code == 3, err
+    assert "stopped by SIGTERM at cycle" in err
+    s = summary(term)
+    assert s["status"] == "stopped" and s["stopped_by"] == "SIGTERM"
+    restart = s["files"]["restart"]
+    p = _spheral("restart", restart, "--no-progress", "--quiet")
+    assert p.wait(timeout=300) == 0, p.stderr.read()
+    assert summary(term)["errors"] == summary(whole)["errors"]
+    assert summary(term)["steps"] == summary(whole)["steps"] - s["steps"]
+
+    wall = tmp_path / "wall"
+    p = _spheral("run", *args, "--out", str(wall), "--max-wall", "00:00:01")
+    code = p.wait(timeout=120)
+    assert code == 3, p.stderr.read()
+    s = summary(wall)
+    assert s["status"] == "stopped" and s["stopped_by"].startswith("the --max-wall budget (1 s")
+    assert os.path.exists(s["files"]["restart"])
+
+
+@pytest.mark.parametrize("bad", ["1", "1:2:3:4", "00:61", "aa:bb", "1:-1"])
+def test_max_wall_format(tmp_path, capsys, oscillator_scene, bad):
+    code, _, err = run(capsys, "run", "oscillator", "--out", str(tmp_path / "x"), "--max-wall",
+                       bad)
+    assert code == 2 and "--max-wall expects HH:MM or HH:MM:SS" in err
