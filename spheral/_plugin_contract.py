@@ -157,7 +157,7 @@ def _policy_problems(name, key, policy, label, state, derivs, deriv_owner):
             # often a derivative that was meant to be enrolled, so say so once, here
             import warnings
 
-            from .integrators._warnings import SpheralWarning
+            from .errors import SpheralWarning
 
             on_nl = [k for k in derivs.keys() if k.endswith(KEY_SEPARATOR + nl)]
             warnings.warn(SpheralWarning(

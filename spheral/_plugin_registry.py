@@ -323,7 +323,7 @@ class PluginRegistry:
                 others = [c for c in cands if not c.builtin]
                 import warnings
 
-                from .integrators._warnings import SpheralWarning
+                from .errors import SpheralWarning
                 if (group, name) not in self._warned:
                     self._warned.add((group, name))
                     warnings.warn(SpheralWarning(

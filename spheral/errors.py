@@ -31,6 +31,7 @@ __all__ = [
     "RestartError",
     "SceneError",
     "ParallelError",
+    "SpheralWarning",
 ]
 
 
@@ -132,3 +133,8 @@ class SceneError(SpheralError):
 
 class ParallelError(SpheralError):
     """An MPI operation failed or ranks disagree."""
+
+
+class SpheralWarning(UserWarning):
+    """Base class of the warnings spheral issues (a :class:`UserWarning`, so the standard
+    ``warnings`` filters apply)."""

@@ -21,9 +21,8 @@ import warnings
 
 import numpy as np
 
-from ..errors import InitialStateError
+from ..errors import InitialStateError, SpheralWarning
 from ..nodes import FluidNodeList
-from ._warnings import SpheralWarning
 
 __all__ = ["check_initial_state"]
 

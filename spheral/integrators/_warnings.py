@@ -4,11 +4,9 @@ They are :class:`UserWarning` subclasses, so the standard ``warnings`` filters a
 (``-W error::spheral.integrators.TimeStepWarning`` turns them into errors).
 """
 
+from ..errors import SpheralWarning
+
 __all__ = ["SpheralWarning", "TimeStepWarning"]
-
-
-class SpheralWarning(UserWarning):
-    """Base class of the warnings spheral issues."""
 
 
 class TimeStepWarning(SpheralWarning):
