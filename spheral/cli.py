@@ -324,15 +324,21 @@ class _StopRequests:
         self.signalled = True
 
     def __call__(self, ctrl):
+        from . import parallel
+
         self.asked += 1
+        why = None
         if self.signalled:
-            return "SIGTERM"
-        if self.budget is not None:
+            why = "SIGTERM"
+        elif self.budget is not None:
             elapsed = self._clock() - self.start
             per_step = elapsed / max(self.asked - 1, 1)
             if elapsed + 2.0 * per_step >= self.budget:
-                return f"the --max-wall budget ({self.budget:g} s; {elapsed:.1f} s used)"
-        return None
+                why = f"the --max-wall budget ({self.budget:g} s; {elapsed:.1f} s used)"
+        # every rank stops at the same step, or the next collective call would hang
+        if parallel.allreduce_max(1.0 if why else 0.0) > 0.0 and why is None:
+            why = "a stop request on another MPI rank"
+        return why
 
 
 def _safe(name):
@@ -393,7 +399,6 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     snapshot_every = args.snapshot_every if args.snapshot_every is not None else outputs.get(
         "snapshot_every", 0)
     plot = (not args.no_plot) and bool(meta.get("plot", outputs.get("plot", True)))
-    os.makedirs(out, exist_ok=True)
     name = _safe(scene.name)
     metadata = {"scene": scene.spec(), "goal_time": goal, "out": out, "plot": plot,
                 "restart_every": restart_every or 0, "argv": list(argv)}

@@ -33,9 +33,9 @@ from ..database import DataBase
 from ..errors import StepFailedError, TimeStepError, ValidationError
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
-from ._initial import check_initial_state
 from ._ghosts import GhostsAndConnectivity
 from ._hooks import PackageHooks
+from ._initial import check_initial_state
 from ._params import TimeControl
 from ._stats import IntegratorStats
 from ._warnings import SpheralWarning, TimeStepWarning
@@ -657,7 +657,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         _, self.dt_limiter, self.dt_reason = self._dt_choice
         if not self._lands and not t + dt > t:
             votes = "; ".join(f"{p.label()}: {vote!r} ({why})" for p, vote, why in
-                              getattr(self, "_last_votes", ()) if vote > 0.0)
+                              self._last_votes if vote > 0.0)
             raise TimeStepError(
                 f"{self.name}: dt = {dt!r} from {self.dt_limiter} ({self.dt_reason}) does not "
                 f"advance t = {t!r} in floating point: the solution has blown up or a package "
