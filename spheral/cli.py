@@ -88,6 +88,9 @@ def _run_parser(scene_name=None, options=()):
     _common_run_flags(p)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="set a scene option (repeatable)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="reuse an --out that holds an earlier run: its outputs are removed "
+                        "first")
     taken = set(p._option_string_actions)
     options = [o for o in options if _option_flag(o.name) not in taken]
     if options:
@@ -262,6 +265,7 @@ def _cmd_run(argv):
         raise UsageError(str(exc)) from None
     _check_flags(args)
     out = args.out or os.path.join(os.getcwd(), f"spheral-{_safe(scene.name)}")
+    _clear_old_run(os.path.abspath(out), args.overwrite)
     return run_problem(scene, out, args, argv=["run", *argv])
 
 
@@ -355,6 +359,43 @@ def _say(args, *lines):
     if not getattr(args, "quiet", False) and _is_root():
         for line in lines:
             print(line, flush=True)
+
+
+# what a run writes into --out (files, then directories)
+_RUN_FILES = ("summary.json", "profiles.png", "final.h5", "failed.h5")
+_RUN_DIRS = ("restart", "snapshots")
+
+
+def _clear_old_run(out, overwrite):
+    """Refuse an --out that holds an earlier run's outputs (its restarts could be taken for
+    this run's), unless ``overwrite``: then remove them, and any temporary files that a
+    killed run left behind, first."""
+    import glob
+    import shutil
+
+    if not os.path.isdir(out):
+        return
+    old = [n for n in _RUN_FILES + _RUN_DIRS if os.path.exists(os.path.join(out, n))]
+    stale = glob.glob(os.path.join(out, ".*.tmp")) + glob.glob(os.path.join(out, "*", ".*.tmp"))
+    if old and not overwrite:
+        what = ""
+        try:
+            with open(os.path.join(out, "summary.json")) as f:
+                s = json.load(f)
+            what = (f" (scene {s.get('scene')!r}, {s.get('status')}, t = {s.get('time')}, "
+                    f"{s.get('steps')} steps)")
+        except (OSError, ValueError, AttributeError):
+            pass
+        raise UsageError(f"--out {out!r} holds an earlier run{what}: {', '.join(old)}; give "
+                         "another --out, or --overwrite to remove that run's outputs first")
+    for path in stale:
+        os.unlink(path)
+    for name in old:
+        path = os.path.join(out, name)
+        if os.path.isdir(path):
+            shutil.rmtree(path)
+        else:
+            os.unlink(path)
 
 
 def _prepare_out(out):

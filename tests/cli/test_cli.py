@@ -464,3 +464,25 @@ def test_max_wall_format(tmp_path, capsys, oscillator_scene, bad):
     code, _, err = run(capsys, "run", "oscillator", "--out", str(tmp_path / "x"), "--max-wall",
                        bad)
     assert code == 2 and "--max-wall expects HH:MM or HH:MM:SS" in err
+
+
+def test_out_with_an_earlier_run_is_refused_unless_overwrite(tmp_path, capsys, oscillator_scene):
+    """A new run into an old --out kept the old run's restart files, so 'the latest restart'
+    could belong to another run; killed runs left hidden .tmp files that nothing cleaned."""
+    out = tmp_path / "run"
+    code, _, err = run(capsys, "run", "oscillator", "--out", str(out), "--restart-every", "4",
+                       "--no-plot")
+    assert code == 0, err
+    old_restarts = sorted((out / "restart").glob("*.h5"))
+    assert old_restarts
+    (out / "restart" / ".x.h5.abc.tmp").write_text("left by a killed run")
+    code, _, err = run(capsys, "run", "oscillator", "--out", str(out), "--no-plot")
+    assert code == 2
+    assert "holds an earlier run (scene 'oscillator', ok" in err and "--overwrite" in err
+    assert all(p.exists() for p in old_restarts)            # nothing was touched
+    code, _, err = run(capsys, "run", "oscillator", "--out", str(out), "--no-plot",
+                       "--overwrite")
+    assert code == 0, err
+    assert not (out / "restart").exists()                     # this run wrote none
+    assert not list(out.glob("**/.*.tmp"))
+    assert summary(out)["status"] == "ok"
