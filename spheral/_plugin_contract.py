@@ -152,6 +152,8 @@ def _policy_problems(name, key, policy, label, state, derivs, deriv_owner):
         dkeys = increment.derivative_keys(key, derivs)
         why = (f"{kind} falls back to an increment when state.time_advance_only is set "
                f"(CheapSynchronousRK2 predictor)" if fallback else kind)
+        if not dkeys:
+            on_nl = [k for k in derivs.keys() if k.endswith(KEY_SEPARATOR + nl)]
         if not dkeys and increment.wildcard_derivs:
             # the spec's rule: the field is left as it is on this node list; legal, but most
             # often a derivative that was meant to be enrolled, so say so once, here
@@ -159,14 +161,12 @@ def _policy_problems(name, key, policy, label, state, derivs, deriv_owner):
 
             from .errors import SpheralWarning
 
-            on_nl = [k for k in derivs.keys() if k.endswith(KEY_SEPARATOR + nl)]
             warnings.warn(SpheralWarning(
                 f"package {label!r}, key {key!r}, node list {nl!r}: {why} (wildcard) has no "
                 f"derivative named '{INCREMENT_PREFIX}{name}...' on {nl!r}, so it leaves the "
                 f"field as it is there (derivatives on {nl!r}: {on_nl or 'none'})"),
                 stacklevel=2)
         elif not dkeys:
-            on_nl = [k for k in derivs.keys() if k.endswith(KEY_SEPARATOR + nl)]
             out.append(ContractProblem(
                 label, key, nl,
                 f"{why} needs a derivative named '{INCREMENT_PREFIX}{name}...' on node list "

@@ -5,7 +5,7 @@ import numpy as np
 from ..errors import SceneError
 
 __all__ = ["as_bool", "make_kernel", "make_viscosity", "make_integrator", "reflecting", "periodic",
-           "start_up", "grid_norms", "lattice_sectors", "KERNELS", "VISCOSITIES",
+           "start_up", "grid_norms", "lattice_sectors", "radial_bins", "KERNELS", "VISCOSITIES",
            "EXPLICIT_INTEGRATORS"]
 
 KERNELS = ("CubicSpline", "NBSpline4", "NBSpline5", "WendlandC2", "WendlandC4", "WendlandC6")
@@ -102,6 +102,16 @@ def start_up(db, hydro, boundaries):
     if hydro.Q.needs_gradient:
         hydro.Q.initialize_gradient(db, hydro.kernel)
     hydro._started_up = True  # the Controller's start-up (SPH.startup_iteration) is done
+
+
+def radial_bins(r, values, bin_width):
+    """Means of ``r`` and of ``values`` over the radial bins ``[k w, (k+1) w)`` that hold a
+    node, innermost first: the profile of nodes that scatter at one radius (2D/3D)."""
+    k = np.floor(np.asarray(r, dtype=float) / bin_width).astype(np.int64)
+    counts = np.bincount(k)
+    keep = counts > 0
+    return (np.bincount(k, weights=r)[keep] / counts[keep],
+            np.bincount(k, weights=values)[keep] / counts[keep])
 
 
 def lattice_sectors(x):

@@ -35,7 +35,7 @@ import numpy as np
 from .base import Option, Problem, Scene, norms
 from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
                             lattice_sectors, make_integrator, make_kernel, make_viscosity,
-                            reflecting, start_up)
+                            radial_bins, reflecting, start_up)
 
 __all__ = ["Noh", "noh_density", "noh_post_shock", "noh_shape"]
 
@@ -75,11 +75,7 @@ def noh_post_shock(nodes, t, gamma=5.0 / 3.0, inner=0.4, outer=0.8):
 def _crossing_radius(r, vr, bin_width, level=-0.5):
     """Innermost radius where the binned radial velocity falls below ``level`` (linear
     interpolation between bins); nan if it never does."""
-    k = np.floor(r / bin_width).astype(np.int64)
-    counts = np.bincount(k)
-    keep = counts > 0
-    rb = np.bincount(k, weights=r)[keep] / counts[keep]
-    vb = np.bincount(k, weights=vr)[keep] / counts[keep]
+    rb, vb = radial_bins(r, vr, bin_width)
     below = np.flatnonzero(vb < level)
     if below.size == 0 or below[0] == 0:
         return float("nan")

@@ -69,7 +69,7 @@ from ..analytic.sedov import Sedov as SedovSolution
 from .base import Option, Problem, Scene, norms
 from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
                             lattice_sectors, make_integrator, make_kernel, make_viscosity,
-                            reflecting, start_up)
+                            radial_bins, reflecting, start_up)
 
 __all__ = ["Sedov", "shock_radius", "blast_shape"]
 
@@ -124,11 +124,7 @@ def shock_radius(r, rho, rho0=1.0, bin_width=None):
     o = np.argsort(r)
     r, rho = r[o], rho[o]
     if bin_width is not None:
-        k = np.floor(r / bin_width).astype(np.int64)
-        counts = np.bincount(k)
-        keep = counts > 0
-        r = (np.bincount(k, weights=r)[keep] / counts[keep])
-        rho = (np.bincount(k, weights=rho)[keep] / counts[keep])
+        r, rho = radial_bins(r, rho, bin_width)
     i = int(np.argmax(rho))
     half = rho0 + 0.5 * (rho[i] - rho0)
     below = np.flatnonzero(rho[i:] < half)
