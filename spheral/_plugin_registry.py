@@ -43,34 +43,30 @@ def canonical_distribution_name(name):
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-_HOST = []   # the host distribution's canonical name, once found (refresh() forgets it)
+_PROVIDES = {}   # canonical distribution name -> it provides the spheral package
 
 
-def host_distribution():
-    """Canonical name of the distribution that provides the installed ``spheral`` package.
+def provides_spheral(dist):
+    """True if the installed distribution ``dist`` (an ``importlib.metadata.Distribution``)
+    provides the top-level ``spheral`` package: the host, whatever its name on the index.
 
-    Read from the installed metadata (``importlib.metadata.packages_distributions``), not
-    assumed: the distribution may be renamed while the import name stays. Where several
-    distributions claim the import name, the host is one that registers entry points of
-    spheral's own modules; without metadata, ``"spheral"``.
+    Read from its own metadata (``top_level.txt``, else its file list) and kept per
+    distribution name; a distribution without either is the host only under the name
+    ``spheral``. Plugin distributions ship their own packages, so this tells the host's
+    entry points from theirs without assuming the host's distribution name.
     """
-    if _HOST:
-        return _HOST[0]
-    try:
-        providers = importlib.metadata.packages_distributions().get("spheral", [])
-    except Exception:  # pragma: no cover - broken metadata on the path
-        providers = []
-    names = sorted({canonical_distribution_name(p) for p in providers})
-    if len(names) > 1:
-        def own(dist):
-            try:
-                eps = importlib.metadata.distribution(dist).entry_points
-            except Exception:  # pragma: no cover
-                return False
-            return any(ep.group in GROUPS and ep.value.startswith("spheral.") for ep in eps)
-        names = [n for n in names if own(n)] or names
-    _HOST[:] = [names[0] if names else CORE_DISTRIBUTION]
-    return _HOST[0]
+    name = canonical_distribution_name(dist.metadata.get("Name") or "")
+    known = _PROVIDES.get(name)
+    if known is None:
+        top = dist.read_text("top_level.txt")
+        if top is not None:
+            known = "spheral" in top.split()
+        else:
+            files = dist.files
+            known = (any(str(f).startswith("spheral/") for f in files) if files
+                     else name == CORE_DISTRIBUTION)
+        _PROVIDES[name] = known
+    return known
 
 
 def autoload_enabled():
@@ -103,8 +99,10 @@ class _Candidate(NamedTuple):
 
     @property
     def builtin(self):
-        return canonical_distribution_name(self.distribution) in (host_distribution(),
-                                                                  CORE_DISTRIBUTION)
+        dist = getattr(self.entry_point, "dist", None)
+        if dist is None:
+            return canonical_distribution_name(self.distribution) == CORE_DISTRIBUTION
+        return provides_spheral(dist)
 
     def describe(self):
         version = f" {self.version}" if self.version else ""
@@ -254,7 +252,7 @@ class PluginRegistry:
             self._discovered.clear()
             self._loaded.clear()
             self._warned.clear()
-            _HOST.clear()
+            _PROVIDES.clear()
 
     # -- queries --------------------------------------------------------------------------
 

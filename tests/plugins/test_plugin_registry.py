@@ -277,22 +277,25 @@ def test_a_plugin_cannot_shadow_a_built_in(fake_site):
         plugins.load(SCENES, "nobody:sod")
 
 
-def test_the_host_is_the_distribution_that_provides_the_package(monkeypatch):
-    """Recognised from the installed metadata, not by a hard-coded name (the distribution
-    is to be renamed while the import name stays)."""
+def test_the_host_is_the_distribution_that_provides_the_package(fake_site):
+    """Recognised from each distribution's own metadata (the top-level packages it
+    installs), not by a hard-coded name: the distribution is to be renamed while the import
+    name stays."""
     import importlib.metadata
 
     from spheral import _plugin_registry as reg
 
-    monkeypatch.setattr(importlib.metadata, "packages_distributions",
-                        lambda: {"spheral": ["PySpheral"], "numpy": ["numpy"]})
+    host = importlib.metadata.distribution("spheral")
+    assert reg.provides_spheral(host)
+    fake_site.add_distribution("pyspheral", "9.0", {})
+    fake_site.add_distribution("spheral-gravity-like", "1.0", {})
+    renamed = fake_site.root / "pyspheral-9.0.dist-info"
+    (renamed / "top_level.txt").write_text("spheral\n")
+    (fake_site.root / "spheral_gravity_like-1.0.dist-info" / "top_level.txt").write_text(
+        "spheral_gravity_like\n")
     plugins.refresh()
-    try:
-        assert reg.host_distribution() == "pyspheral"
-    finally:
-        monkeypatch.undo()
-        plugins.refresh()
-    assert reg.host_distribution() == "spheral"
+    assert reg.provides_spheral(importlib.metadata.distribution("pyspheral"))
+    assert not reg.provides_spheral(importlib.metadata.distribution("spheral-gravity-like"))
 
 
 def test_system_exit_at_plugin_import_is_contained(fake_site):
