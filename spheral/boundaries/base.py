@@ -30,7 +30,11 @@ from ..errors import BoundaryError
 from ..field import Field, FieldList
 from ..field_names import HydroFieldNames as HFN, KEY_SEPARATOR
 
-__all__ = ["Boundary", "cull_ghost_nodes", "support_radius"]
+__all__ = ["Boundary", "cull_ghost_nodes", "support_radius", "GHOST_EPOCH"]
+
+#: Counts changes of any boundary's node sets (ghost creation, culling, reset): a compiled
+#: ghost plan built at one count is stale at another (``spheral.boundaries._plan``).
+GHOST_EPOCH = [0]
 
 
 def support_radius(H, kernel_extent):
@@ -113,6 +117,7 @@ class _NodeSets:
 
     def set_ghosts(self, control, ghost):
         """Set control and ghost indices (int64, equal length) and the derived addressing."""
+        GHOST_EPOCH[0] += 1
         self.control = control
         self.ghost = ghost
         n = ghost.size
@@ -235,6 +240,7 @@ class Boundary:
 
     def reset(self):
         """Forget all node sets."""
+        GHOST_EPOCH[0] += 1
         self._sets = {}
 
     def _check_dim(self, nl):
@@ -433,6 +439,22 @@ class Boundary:
 
     def finalize_ghost_boundary(self):
         """Complete any deferred ghost exchange (a no-op for local boundaries)."""
+
+    def _ghost_form(self):
+        """How this boundary maps its ghosts, for the compiled ghost refresh.
+
+        Returns
+        -------
+        tuple or None
+            ``(kind, data, operator)``: ``kind`` ``"mirror"`` with ``data = (point,
+            normal)`` (positions ``x - 2 [(x - p).n] n``), ``"offset"`` with ``data`` a
+            callable giving a node set's per-ghost translations, or ``"none"`` for a
+            boundary without ghosts; ``operator`` the linear map of vectors and tensors
+            (None for the identity). None (the default) keeps this boundary's ghosts on
+            its own methods, and with them every refresh of the boundaries it is listed
+            with (``spheral.boundaries._plan``).
+        """
+        return None
 
     # -- violation nodes ------------------------------------------------------------------
     def set_violation_nodes(self, db):

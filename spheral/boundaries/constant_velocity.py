@@ -56,6 +56,9 @@ class ConstantVelocityBoundary(Boundary):
     def apply_ghost_boundary(self, field):
         """No ghosts: nothing to fill."""
 
+    def _ghost_form(self):
+        return ("none", None, None)
+
     def set_violation_nodes(self, db):
         """The controlled nodes are the violation nodes of their node list; velocities are reset."""
         for nl in db.node_lists:

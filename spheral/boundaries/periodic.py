@@ -92,10 +92,16 @@ class PeriodicBoundary(Boundary):
         return control, {"sign": sign, "offset": sign[:, None] * self._shift}
 
     def _map_positions(self, s, xc):
+        return xc + self._ghost_offsets(s)
+
+    def _ghost_form(self):
+        return ("offset", self._ghost_offsets, self.operator)
+
+    def _ghost_offsets(self, s):
         off = s.extra.get("offset")
-        if off is None or off.shape != xc.shape:
+        if off is None or off.shape != (s.control.size, self.dim):
             off = s.extra["sign"][:, None] * self._shift
-        return xc + off
+        return off
 
     def _violations(self, x):
         return np.flatnonzero((self.plane1.signed_distance(x) < 0.0)

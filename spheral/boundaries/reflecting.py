@@ -86,6 +86,9 @@ class ReflectingBoundary(Boundary):
         d = self.plane.signed_distance(x)
         return x - 2.0 * d[:, None] * self.plane.normal
 
+    def _ghost_form(self):
+        return ("mirror", (self.plane.point, self.plane.normal), self.operator)
+
     def _violations(self, x):
         return np.flatnonzero(self.plane.signed_distance(x) < 0.0)
 

@@ -20,6 +20,7 @@ boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-see
 
 import time
 
+from ..boundaries._plan import ghost_plan
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
 
@@ -157,17 +158,30 @@ class GhostsAndConnectivity:
             return
         t0 = _perf()
         db = self.db
-        fields = state.all_fields()
         self._where = ("apply_ghost_boundaries", None)
-        for b in boundaries:
-            b.update_ghost_nodes(db)
-            for f in fields:
-                b.apply_ghost_boundary(f)
-        for p in self._packages:
+        plan = ghost_plan(db, boundaries)
+        if plan is None:
+            fields = state.all_fields()
+            for b in boundaries:
+                b.update_ghost_nodes(db)
+                for f in fields:
+                    b.apply_ghost_boundary(f)
+            finalizers = boundaries
+        else:
+            # one compiled pass over every field (spheral.boundaries._plan); what it
+            # cannot take goes through the boundaries' own methods
+            left = plan.refresh(state._storage.values(), positions_and_H=True)
+            if left:
+                for b in boundaries:
+                    b.update_ghost_nodes(db)
+                    for f in left:
+                        b.apply_ghost_boundary(f)
+            finalizers = plan.finalizers
+        for p in self._ghost_hooks:
             self._where = ("apply_ghost_boundaries", p)
             p.apply_ghost_boundaries(state, derivs)
         self._where = ("finalize_ghost_boundary", None)
-        for b in boundaries:
+        for b in finalizers:
             b.finalize_ghost_boundary()
         self._where = None
         self.stats["ghost_updates"] += 1

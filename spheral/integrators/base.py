@@ -348,6 +348,9 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._snapshots = {}
         self._hooks_change_state = any(
             _overrides(p, h) for p in self._packages for h in _STATE_CHANGING_HOOKS)
+        # the packages with an apply_ghost_boundaries hook of their own
+        self._ghost_hooks = tuple(
+            p for p in self._packages if _overrides(p, "apply_ghost_boundaries"))
 
     def _stage_writes(self, state):
         """Field names the packages' state-changing hooks may have written since the

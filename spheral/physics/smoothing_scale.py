@@ -517,7 +517,7 @@ def iterate_ideal_h(db, kernel, boundaries=(), max_iterations=100, tol=1.0e-6):
     int
         Number of iterations done.
     """
-    from .hydro._layout import refresh_ghosts
+    from ..boundaries._plan import refresh_ghosts
 
     table = _MomentTable(kernel)
     moment = None

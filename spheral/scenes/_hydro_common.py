@@ -89,7 +89,7 @@ def periodic(point1, normal1, point2, normal2):
 def start_up(db, hydro, boundaries):
     """Problem start-up: ideal H of the initial nodes, package start-up hooks, and the
     viscosity's velocity gradient of the initial state (ghosts and connectivity current)."""
-    from ..physics.hydro._layout import refresh_ghosts
+    from ..boundaries._plan import refresh_ghosts
     from ..physics.smoothing_scale import iterate_ideal_h
 
     if hydro.h_update == "ideal":

@@ -137,7 +137,8 @@ def test_hydro_flags_match_reference(case):
     with a wall; two node lists), on a jittered lattice with varying h, where some image
     pairs are missing, and again after the nodes move."""
     from spheral.physics.hydro import SPH
-    from spheral.physics.hydro._layout import Layout, refresh_ghosts
+    from spheral.boundaries import refresh_ghosts
+    from spheral.physics.hydro._layout import Layout
 
     rng = np.random.default_rng(3)
     dim = 3 if case == "octant" else 2

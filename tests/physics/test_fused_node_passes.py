@@ -389,7 +389,8 @@ def test_ghost_pair_flags_kept_per_layout_follow_the_positions():
     from spheral.boundaries import ReflectingBoundary
     from spheral.kernels import NBSpline
     from spheral.physics.hydro import SPH
-    from spheral.physics.hydro._layout import Layout, refresh_ghosts
+    from spheral.boundaries import refresh_ghosts
+    from spheral.physics.hydro._layout import Layout
 
     W = NBSpline(5, 1)
     n = 30

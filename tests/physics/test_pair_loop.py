@@ -300,7 +300,7 @@ def _sph_with_ghosts(two_lists, density_update, xsph):
     """Two jittered 1D gas columns (or one) between reflecting walls, ghosts built."""
     import spheral as sph
     from spheral.physics.hydro import SPH
-    from spheral.physics.hydro._layout import refresh_ghosts
+    from spheral.boundaries import refresh_ghosts
     from _sph_helpers import wall
 
     W = CubicSpline(1)
@@ -338,7 +338,7 @@ def test_evaluation_overwrites_every_derivative_it_leaves_to_zero_on_demand(two_
     an evaluation after derivs.zero() gives the same values bit for bit whether the fields
     held NaN or zeros before, and the pair block is claimed, not cleared."""
     import spheral as sph
-    from spheral.physics.hydro._layout import refresh_ghosts
+    from spheral.boundaries import refresh_ghosts
 
     db, hydro = _sph_with_ghosts(two_lists, density_update, xsph)
     packages = hydro.pre_subpackages() + [hydro] + hydro.post_subpackages()
@@ -439,7 +439,7 @@ def evaluated_energy_policy(two_lists):
     """One derivative evaluation of ``_sph_with_ghosts(two_lists, "rigorous_sum", False)``:
     ``(db, state, derivs, key, policy)`` with the compatible-energy policy and its key."""
     import spheral as sph
-    from spheral.physics.hydro._layout import refresh_ghosts
+    from spheral.boundaries import refresh_ghosts
 
     db, hydro = _sph_with_ghosts(two_lists, "rigorous_sum", False)
     packages = hydro.pre_subpackages() + [hydro] + hydro.post_subpackages()

@@ -180,7 +180,7 @@ def test_startup_gradient_matches_numpy_reference(dim, kernel, anisotropic):
     db, lists = _gradient_case(dim, kernel, anisotropic, seed=11 + dim)
     if HAVE_BOUNDARIES:
         from spheral.boundaries import ReflectingBoundary
-        from spheral.physics.hydro._layout import refresh_ghosts
+        from spheral.boundaries import refresh_ghosts
 
         refresh_ghosts(db, [ReflectingBoundary(point=(0.0,) * dim,
                                                normal=tuple(np.eye(dim)[0]))])
@@ -246,7 +246,8 @@ def test_ghost_pairs_with_exact_images_split_symmetrically(kind):
     """Periodic ghosts always have their image pair; mirrored ghosts of a uniform lattice too."""
     from spheral.boundaries import PeriodicBoundary, ReflectingBoundary
     from spheral.physics.hydro import SPH
-    from spheral.physics.hydro._layout import Layout, refresh_ghosts
+    from spheral.boundaries import refresh_ghosts
+    from spheral.physics.hydro._layout import Layout
 
     W = NBSpline(5, 1)
     nodes, db = _lattice_nodes(30, 1, 1.35, W)

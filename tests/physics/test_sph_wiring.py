@@ -11,7 +11,7 @@ import pytest
 import spheral as sph
 from spheral.field_names import HydroFieldNames as HFN
 from spheral.kernels import CubicSpline
-from spheral.physics.hydro._layout import refresh_ghosts
+from spheral.boundaries import refresh_ghosts
 from spheral.physics.viscosity import MonaghanGingoldViscosity
 
 from _sph_helpers import wall

@@ -12,7 +12,7 @@ import numpy as np
 from ...errors import PhysicsError
 from ...nodes import FluidNodeList
 
-__all__ = ["Layout", "refresh_ghosts"]
+__all__ = ["Layout"]
 
 # node-list ids per flat node, read-only and shared by every Layout of the same list sizes:
 # the connectivity map (hence the Layout) is rebuilt every step, the sizes seldom change,
@@ -106,28 +106,3 @@ class Layout:
         """``(k, node_list, start, n_internal)`` for each fluid node list."""
         for k, nl in enumerate(self.lists):
             yield k, nl, int(self.offsets[k]), nl.n_internal
-
-
-def refresh_ghosts(db, boundaries, fields=None):
-    """Create/update ghost nodes of ``boundaries`` and copy boundary values into ``fields``.
-
-    The boundary interface the integrators use: with ``fields=None`` the ghosts are
-    recreated (every ghost count zeroed, then ``set_ghost_nodes(db)`` and
-    ``update_ghost_nodes(db)`` of each boundary in order) and the node lists' own fields
-    are filled; otherwise only ``apply_ghost_boundary(field)`` runs for ``fields``. Each
-    boundary is finalized (``finalize_ghost_boundary()``) at the end.
-    """
-    if not boundaries:
-        return
-    if fields is None:
-        for nl in db.node_lists:
-            nl.set_ghost_count(0)
-        for b in boundaries:
-            b.set_ghost_nodes(db)
-            b.update_ghost_nodes(db)
-        fields = [f for nl in db.node_lists for f in nl.fields.values()]
-    for b in boundaries:
-        for f in fields:
-            b.apply_ghost_boundary(f)
-    for b in boundaries:
-        b.finalize_ghost_boundary()

@@ -39,7 +39,8 @@ from ...state.policies import IncrementBoundedState, IncrementState, ReplaceBoun
 from ..base import Physics
 from ..smoothing_scale import H_METHODS, SmoothingScale
 from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
-from ._layout import Layout, refresh_ghosts
+from ...boundaries._plan import refresh_ghosts
+from ._layout import Layout
 from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
 
 __all__ = ["SPH", "DENSITY_UPDATES"]
@@ -345,7 +346,6 @@ class SPH(Physics):
         if getattr(self, "_started_up", False):
             return
         from ..smoothing_scale import iterate_ideal_h
-        from ._layout import refresh_ghosts
 
         boundaries = integrator.boundaries
         if self.h_update == "ideal":
