@@ -106,3 +106,170 @@ def apply_policies(list order, object state, object derivs, double multiplier, d
                 f"update policy {type(policy).__name__} for key {key!r} raised "
                 f"{type(exc).__name__}: {exc}"
             ) from exc
+
+
+# -- compiled policy ops --------------------------------------------------------------------
+#
+# A policy whose class keeps the standard family's arithmetic (spheral.state.policies
+# resolves that once per class: no override of its update methods outside that module) is
+# applied here, with the same lookups, checks and arithmetic as its own methods, but
+# without a Python call. Whenever the op meets anything but the ordinary case (a missing,
+# ambiguous or mismatched derivative, a non-Field entry, a non-finite result, bounds that
+# are not plain numbers), it writes nothing and the policy's own method runs instead, which
+# raises what it always raised or handles the case itself.
+
+import numpy as np
+
+from spheral._kernels import _policy_ops as _c
+
+cdef enum:
+    K_PYTHON = 0
+    K_INCREMENT = 1
+    K_INCREMENT_BOUNDED = 2
+    K_PURE_REPLACE = 3
+    K_REPLACE = 4
+    K_PURE_REPLACE_BOUNDED = 5
+    K_REPLACE_BOUNDED = 6
+    K_MAX_REPLACE = 7
+
+
+cdef object _flat_internal(object field):
+    # the internal values of a Field as a flat float64 array (None if pending a zero)
+    if field._zero_pending:
+        field._zeroed()
+    return field._data[:field._node_list._n_internal].reshape(-1)
+
+
+cdef bint _number(object v):
+    return type(v) is float or type(v) is int
+
+
+cdef bint _compiled(int kind, str key, object policy, object state, object derivs,
+                    double m, bint time_advance_only, object field_type) except -1:
+    cdef object f, nl, df, new, flat, acc, dflat, bounds, lo_v, hi_v, k
+    cdef list dkeys
+    cdef str name, suffix, sep, nl_name
+    cdef double lo = 0.0, hi = 0.0
+    cdef bint wildcard, bounded
+    cdef Py_ssize_t bad
+    f = state._storage.get(key)
+    if type(f) is not field_type:
+        return False
+    nl = f._node_list
+    if time_advance_only:
+        if kind == K_REPLACE:
+            kind = K_INCREMENT
+            policy = policy._increment_policy
+        elif kind == K_REPLACE_BOUNDED:
+            kind = K_INCREMENT_BOUNDED
+            policy = policy._increment_policy
+    bounded = kind == K_INCREMENT_BOUNDED or kind == K_PURE_REPLACE_BOUNDED \
+        or kind == K_REPLACE_BOUNDED
+    if bounded:
+        bounds = policy.bounds
+        lo_v = bounds.min_value
+        hi_v = bounds.max_value
+        if not (_number(lo_v) and _number(hi_v)):
+            return False
+        lo = lo_v
+        hi = hi_v
+    if kind == K_INCREMENT or kind == K_INCREMENT_BOUNDED:
+        wildcard = policy.wildcard_derivs
+        name, sep, nl_name = key.rpartition("|")
+        if not sep:
+            return False
+        suffix = "|" + nl_name
+        dkeys = [k for k in derivs.keys_with_prefix("delta " + name) if k.endswith(suffix)]
+        if not dkeys:
+            if not wildcard:
+                return False
+            if kind == K_INCREMENT:
+                return True                 # no rate on this node list: a no-op
+        elif len(dkeys) > 1 and not wildcard:
+            return False
+        acc = None
+        for k in dkeys:
+            df = derivs._storage.get(k)
+            if type(df) is not field_type or df._node_list is not nl or df._shape != f._shape:
+                return False
+        flat = _flat_internal(f)
+        if not dkeys:
+            acc = np.zeros(flat.shape[0])
+        elif len(dkeys) == 1:
+            acc = _flat_internal(derivs._storage[dkeys[0]])
+        else:
+            acc = _flat_internal(derivs._storage[dkeys[0]]).copy()
+            for k in dkeys[1:]:
+                dflat = _flat_internal(derivs._storage[k])
+                _c.accumulate(acc, dflat)
+        if kind == K_INCREMENT:
+            bad = _c.increment(flat, acc, m)
+        else:
+            bad = _c.increment_bounded(flat, acc, m, lo, hi)
+        return bad < 0
+    # replacements: derivs["new " + key]
+    new = derivs._storage.get("new " + key)
+    if type(new) is not field_type or new._node_list is not nl or new._shape != f._shape:
+        return False
+    flat = _flat_internal(f)
+    dflat = _flat_internal(new)
+    if kind == K_PURE_REPLACE or kind == K_REPLACE:
+        bad = _c.replace(flat, dflat)
+    elif kind == K_MAX_REPLACE:
+        bad = _c.max_replace(flat, dflat)
+    else:
+        bad = _c.replace_bounded(flat, dflat, lo, hi)
+    return bad < 0
+
+
+def apply_compiled(list order, object state, object derivs, double multiplier, double t,
+                   double dt, bint time_advance_only, bint dependent_only,
+                   object snapshot, object restore, object check, dict kinds,
+                   object resolve_kind, object field_type):
+    """``apply_policies`` with the standard family's ops compiled (see above).
+
+    ``kinds`` maps a policy class to its op (0: its own methods), filled by
+    ``resolve_kind(cls)`` on first sight.
+    """
+    cdef Py_ssize_t k, n = len(order)
+    cdef str key
+    cdef object policy, saved, kind_obj
+    cdef double m, tdt
+    cdef int kind
+    for k in range(n):
+        key, policy = order[k]
+        m = multiplier
+        tdt = dt
+        kind_obj = kinds.get(type(policy))
+        if kind_obj is None:
+            kind_obj = resolve_kind(type(policy))
+            kinds[type(policy)] = kind_obj
+        kind = kind_obj
+        if dependent_only and (kind == K_INCREMENT or kind == K_INCREMENT_BOUNDED
+                               or (kind == K_PYTHON and policy.independent())):
+            m = 0.0
+            tdt = 0.0
+        if kind != K_PYTHON and _compiled(kind, key, policy, state, derivs, m,
+                                          time_advance_only, field_type):
+            continue
+        saved = None
+        if not getattr(policy, "_checks_finite", False):
+            saved = snapshot(key)
+        try:
+            if time_advance_only:
+                policy.update_as_increment(key, state, derivs, m, t, tdt)
+            else:
+                policy.update(key, state, derivs, m, t, tdt)
+            if saved is not None:
+                check(key, policy)
+        except SpheralError:
+            if saved is not None:
+                restore(key, saved)
+            raise
+        except Exception as exc:
+            if saved is not None:
+                restore(key, saved)
+            raise PolicyError(
+                f"update policy {type(policy).__name__} for key {key!r} raised "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc

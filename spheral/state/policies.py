@@ -406,3 +406,37 @@ class MaxReplaceState(PureReplaceState):
         new = self._replacement(key, f, derivs)
         if _ops.max_replace(_flat(f), new) >= 0:
             raise_nonfinite(key, f, new.reshape(f.values.shape), "max-replacement")
+
+
+# -- the compiled ops of State.update (spheral._kernels._update.apply_compiled) -----------------
+#: op of each standard class whose arithmetic State.update runs compiled
+_COMPILED_KINDS = {}
+# what a class must not override outside this module to keep its compiled op
+_OP_METHODS = ("update", "update_as_increment", "_increment", "_derivative", "derivative_keys",
+               "_replace", "_replacement", "replacement_key", "independent", "clone_per_field")
+
+
+def _init_kinds():
+    _COMPILED_KINDS.update({
+        IncrementState: 1, IncrementBoundedState: 2, PureReplaceState: 3, ReplaceState: 4,
+        PureReplaceBoundedState: 5, ReplaceBoundedState: 6, MaxReplaceState: 7})
+
+
+def compiled_kind(cls):
+    """The compiled op of policy class ``cls`` (0: it runs its own methods).
+
+    A class gets the op of the nearest standard class it derives from when none of the
+    methods that op reproduces (:data:`_OP_METHODS`) is overridden outside this module:
+    a subclass that overrides ``update`` (the damping plugin's ``DampedIncrementState``)
+    keeps running its own code.
+    """
+    if not _COMPILED_KINDS:
+        _init_kinds()
+    base = next((c for c in cls.__mro__ if c in _COMPILED_KINDS), None)
+    if base is None:
+        return 0
+    for name in _OP_METHODS:
+        owner = next((c for c in cls.__mro__ if name in c.__dict__), None)
+        if owner is not None and owner.__module__ != __name__:
+            return 0
+    return _COMPILED_KINDS[base]

@@ -1,16 +1,19 @@
 """State: the registry of evolving fields and their update policies."""
 
 from .._kernels import _policy_ops as _ops
-from .._kernels._update import apply_policies, resolve_order
+from .._kernels._update import apply_compiled, apply_policies, resolve_order
 from ..errors import RegistryKeyError, UnknownDependencyError, ValidationError
 from ..field import Field
 from ..field_names import KEY_SEPARATOR, WILDCARD
 from .base import StateBase
-from .policies import UpdatePolicyBase, raise_nonfinite
+from .policies import UpdatePolicyBase, compiled_kind, raise_nonfinite
 
 __all__ = ["State"]
 
 _WILDCARD_SUFFIX = KEY_SEPARATOR + WILDCARD
+
+# policy class -> its compiled op in State.update (0: its own methods); see compiled_kind
+_KINDS = {}
 
 
 class State(StateBase):
@@ -47,6 +50,10 @@ class State(StateBase):
     >>> state.enroll(nodes.position, sph.IncrementState())           # doctest: +SKIP
     >>> state.update(derivs, multiplier=dt, t=0.0, dt=dt)              # doctest: +SKIP
     """
+
+    #: Run the standard policies' arithmetic compiled inside :meth:`update` (the same
+    #: lookups, checks and values as their own methods; False calls every policy's method)
+    compiled_ops = True
 
     def __init__(self, db=None, packages=()):
         super().__init__()
@@ -175,11 +182,18 @@ class State(StateBase):
         ------
         CircularDependencyError, UnknownDependencyError, PolicyError, NonFiniteError
         """
-        apply_policies(
-            self.update_order(), self, derivs, float(multiplier), float(t), float(dt),
-            self._time_advance_only, bool(dependent_only),
-            self._snapshot, self._restore, self._check_finite,
-        )
+        if self.compiled_ops:
+            apply_compiled(
+                self.update_order(), self, derivs, float(multiplier), float(t), float(dt),
+                self._time_advance_only, bool(dependent_only),
+                self._snapshot, self._restore, self._check_finite, _KINDS, compiled_kind, Field,
+            )
+        else:
+            apply_policies(
+                self.update_order(), self, derivs, float(multiplier), float(t), float(dt),
+                self._time_advance_only, bool(dependent_only),
+                self._snapshot, self._restore, self._check_finite,
+            )
 
     def overwritten_keys(self):
         """Keys of the Fields whose policy :meth:`update` overwrites every internal value

@@ -1,0 +1,162 @@
+"""State.update's compiled policy ops: the values, errors and modes of the policies' own
+methods, and Python policies at their place in the order."""
+
+import numpy as np
+import pytest
+
+import spheral as sph
+from spheral.field_names import INCREMENT_PREFIX as D, REPLACE_PREFIX as NEW
+from spheral.state.policies import compiled_kind
+
+P = sph  # the policy classes are exported at the top level
+
+
+def _problem(policy_factory, derivs_spec, seed=0, n=7, dim=2, shape=(2,)):
+    """A state with field ``q`` (policy from ``policy_factory``) plus derivative fields
+    named in ``derivs_spec`` (name -> "delta" or "new" or a Field shape override)."""
+    rng = np.random.default_rng(seed)
+    nl = sph.FluidNodeList("gas", n=n, dim=dim)
+    q = sph.Field("q", nl, shape)
+    q[:] = rng.normal(size=q.values.shape)
+    state = sph.State()
+    state.enroll(q, policy_factory())
+    derivs = sph.StateDerivatives()
+    for name, sh in derivs_spec.items():
+        f = sph.Field(name, nl, shape if sh is None else sh)
+        f[:] = rng.normal(size=f.values.shape) * 3
+        derivs.enroll(f)
+    return state, derivs, q
+
+
+CASES = {
+    "increment": (lambda: P.IncrementState(), {D + "q": None}),
+    "increment wildcard 2": (lambda: P.IncrementState(wildcard_derivs=True),
+                             {D + "q a": None, D + "q b": None}),
+    "increment wildcard 0": (lambda: P.IncrementState(wildcard_derivs=True), {}),
+    "bounded": (lambda: P.IncrementBoundedState(-0.5, 0.8), {D + "q": None}),
+    "bounded callable": (lambda: P.IncrementBoundedState(lambda nl: -0.2, 0.4), {D + "q": None}),
+    "bounded wildcard 0": (lambda: P.IncrementBoundedState(-0.5, 0.5, wildcard_derivs=True), {}),
+    "pure replace": (lambda: P.PureReplaceState(), {NEW + "q": None}),
+    "replace": (lambda: P.ReplaceState(), {NEW + "q": None, D + "q": None}),
+    "pure bounded": (lambda: P.PureReplaceBoundedState(-1.0, 1.0), {NEW + "q": None}),
+    "replace bounded": (lambda: P.ReplaceBoundedState(-1.0, 1.0),
+                        {NEW + "q": None, D + "q": None}),
+    "max replace": (lambda: P.MaxReplaceState(), {NEW + "q": None}),
+}
+
+
+def _run(case, compiled, mode):
+    factory, spec = CASES[case]
+    state, derivs, q = _problem(factory, spec)
+    state.compiled_ops = compiled
+    state.time_advance_only = mode == "time_advance_only"
+    state.update(derivs, 0.37, 0.0, 0.37, dependent_only=mode == "dependent_only")
+    return q.values.copy()
+
+
+@pytest.mark.parametrize("mode", ["full", "time_advance_only", "dependent_only"])
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_ops_give_the_policies_values_bit_for_bit(case, mode):
+    a, b = _run(case, True, mode), _run(case, False, mode)
+    assert a.tobytes() == b.tobytes()
+
+
+def test_every_standard_class_has_an_op_and_overrides_keep_their_code():
+    for cls in (P.IncrementState, P.IncrementBoundedState, P.PureReplaceState,
+                P.ReplaceState, P.PureReplaceBoundedState, P.ReplaceBoundedState,
+                P.MaxReplaceState):
+        assert compiled_kind(cls) > 0, cls
+
+    class Plain(P.IncrementState):
+        pass
+
+    class OwnUpdate(P.IncrementState):
+        def update(self, key, state, derivs, multiplier, t, dt):
+            state[key].values[...] = 42.0
+
+    assert compiled_kind(Plain) == compiled_kind(P.IncrementState)
+    assert compiled_kind(OwnUpdate) == 0
+    state, derivs, q = _problem(OwnUpdate, {D + "q": None})
+    state.update(derivs, 0.1, 0.0, 0.1)
+    assert np.all(q.values == 42.0)
+
+
+def test_the_damping_plugins_policy_runs_its_own_update():
+    policy = pytest.importorskip("spheral_damping.policy")
+    assert compiled_kind(policy.DampedIncrementState) == 0
+
+
+class _Recorder(sph.UpdatePolicyBase):
+    """A Python policy on field ``r`` that records ``q`` when it fires."""
+
+    def __init__(self, seen, depends_on=()):
+        super().__init__(depends_on)
+        self.seen = seen
+
+    def update(self, key, state, derivs, multiplier, t, dt):
+        self.seen.append(state["q|gas"].values.copy())
+        state[key].values[...] = state["q|gas"].values[:, 0]
+
+
+def test_a_python_policy_between_two_compiled_ops_sees_what_they_left():
+    rng = np.random.default_rng(3)
+    nl = sph.FluidNodeList("gas", n=5, dim=2)
+    q = sph.Field("q", nl, (2,))
+    r = sph.Field("r", nl, ())
+    z = sph.Field("z", nl, ())
+    q[:] = rng.normal(size=(5, 2))
+    seen = []
+    state = sph.State()
+    state.enroll(q, sph.IncrementState())
+    state.enroll(r, _Recorder(seen, depends_on=("q",)))
+    state.enroll(z, sph.PureReplaceState(depends_on=("r",)))
+    derivs = sph.StateDerivatives()
+    dq = sph.Field(D + "q", nl, (2,))
+    dq[:] = 1.0
+    derivs.enroll(dq)
+    newz = sph.Field(NEW + "z", nl, ())
+    newz[:] = 7.0
+    derivs.enroll(newz)
+    q0 = q.values.copy()
+    state.update(derivs, 0.5, 0.0, 0.5)
+    assert [k for k, _ in state.update_order()] == ["q|gas", "r|gas", "z|gas"]
+    np.testing.assert_array_equal(seen[0], q0 + 0.5)       # after the compiled increment
+    np.testing.assert_array_equal(r.values, q0[:, 0] + 0.5)
+    np.testing.assert_array_equal(z.values, 7.0)          # the compiled replace after it
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_errors_are_the_policies_own(compiled):
+    # missing derivative
+    state, derivs, q = _problem(lambda: P.IncrementState(), {})
+    state.compiled_ops = compiled
+    with pytest.raises(sph.MissingDerivativeError, match="delta q"):
+        state.update(derivs, 0.1, 0.0, 0.1)
+    # two derivatives without wildcard_derivs
+    state, derivs, q = _problem(lambda: P.IncrementState(), {D + "q a": None, D + "q b": None})
+    state.compiled_ops = compiled
+    with pytest.raises(sph.AmbiguousDerivativeError):
+        state.update(derivs, 0.1, 0.0, 0.1)
+    # shape mismatch
+    state, derivs, q = _problem(lambda: P.IncrementState(), {D + "q": ()})
+    state.compiled_ops = compiled
+    with pytest.raises(sph.ShapeMismatchError):
+        state.update(derivs, 0.1, 0.0, 0.1)
+    # non-finite: named, and the field is left as it was
+    state, derivs, q = _problem(lambda: P.ReplaceState(), {NEW + "q": None})
+    state.compiled_ops = compiled
+    derivs[NEW + "q|gas"].values[3, 1] = np.nan
+    before = q.values.copy()
+    with pytest.raises(sph.NonFiniteError, match=r"'q\|gas'.*first indices \[3\]"):
+        state.update(derivs, 0.1, 0.0, 0.1)
+    np.testing.assert_array_equal(q.values, before)
+
+
+def test_a_pending_zero_derivative_counts_as_zeros():
+    state, derivs, q = _problem(lambda: P.IncrementBoundedState(-0.3, 0.3), {D + "q": None})
+    d = derivs[D + "q|gas"]
+    d.zero_on_demand = True
+    d.zero()
+    before = q.values.copy()
+    state.update(derivs, 1.0, 0.0, 1.0)
+    np.testing.assert_array_equal(q.values, np.clip(before, -0.3, 0.3))
