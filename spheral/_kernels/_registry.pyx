@@ -67,3 +67,120 @@ cdef class Registry:
 
     def __len__(self):
         return len(self._storage)
+
+
+# -- whole-state copies ---------------------------------------------------------------------
+#
+# The loops of StateBase's snapshots (copy_state_from, copy_changes_from) and of assign, over
+# every entry in one call. Fields and float64 arrays, the entries that carry the state, are
+# copied here through the buffer protocol (one memcpy per entry, no array views, no Python
+# calls); every other entry, and every case outside the ordinary one (a Field of another
+# shape or node list, a first snapshot that must clone), is handed back to StateBase, which
+# treats it as it always did.
+
+from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE, PyBUF_SIMPLE,
+                             PyBuffer_Release, PyObject_GetBuffer)
+from libc.string cimport memcpy
+
+
+cdef bint _copy_buffer(object dst, object src) except -1:
+    # dst[...] = src for two C-contiguous buffers of equal size; False if they are not
+    cdef Py_buffer bd, bs
+    cdef bint ok = False
+    PyObject_GetBuffer(dst, &bd, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE)
+    try:
+        PyObject_GetBuffer(src, &bs, PyBUF_C_CONTIGUOUS)
+        try:
+            if bd.len == bs.len:
+                if bd.buf != bs.buf:
+                    memcpy(bd.buf, bs.buf, bd.len)
+                ok = True
+        finally:
+            PyBuffer_Release(&bs)
+    finally:
+        PyBuffer_Release(&bd)
+    return ok
+
+
+cdef bint _refill_field(object mine, object src, object field_type) except -1:
+    # StateBase._refill for Fields: same node list, value shape and rows
+    if type(src) is not field_type or src._node_list is not mine._node_list \
+            or src._shape != mine._shape:
+        return False
+    if src._zero_pending:
+        src._zeroed()
+    if src._data.shape[0] != mine._data.shape[0]:
+        return False
+    if not _copy_buffer(mine._data, src._data):
+        return False
+    mine._zero_pending = False
+    mine.zero_on_demand = src.zero_on_demand
+    return True
+
+
+def snapshot_entries(Registry self, dict previous, dict theirs, object names,
+                     object field_type, object ndarray_type):
+    """The entry loop of ``StateBase._snapshot_of``, for the entries it can take.
+
+    ``self._storage`` holds the source's entries. For each: a Field not in ``names``
+    shares ``theirs``' entry (``theirs`` is a base's storage, or None) when that fits; an
+    owned entry of ``previous`` that fits is refilled in place. Returns ``(owned, left)``:
+    the owned entries so placed, and the keys left to the caller (to clone or refill).
+    """
+    cdef dict storage = self._storage
+    cdef dict owned = {}
+    cdef list left = []
+    cdef object key, v, b, mine
+    for key, v in list(storage.items()):
+        if theirs is not None and type(v) is field_type and v._name not in names:
+            b = theirs.get(key)
+            if type(b) is field_type and b is not v and b._node_list is v._node_list:
+                if b._data.shape == v._data.shape:
+                    storage[key] = b
+                    continue
+        mine = previous.get(key)
+        if mine is None or mine is v:
+            left.append(key)
+            continue
+        if type(mine) is field_type:
+            if _refill_field(mine, v, field_type):
+                storage[key] = mine
+                owned[key] = mine
+                continue
+        elif type(mine) is ndarray_type and type(v) is ndarray_type:
+            if mine.dtype == v.dtype and mine.shape == v.shape and mine.flags.writeable \
+                    and mine.flags.c_contiguous and v.flags.c_contiguous:
+                if _copy_buffer(mine, v):
+                    storage[key] = mine
+                    owned[key] = mine
+                    continue
+        left.append(key)
+    return owned, left
+
+
+def assign_entries(Registry self, dict theirs, object ghosts_only, object field_type):
+    """The Field part of ``StateBase.assign``: copy every Field entry of ``theirs`` into
+    this registry's Field of the same key, in place (ghost rows only for keys in
+    ``ghosts_only``). Returns the keys left to the caller: entries that are not Fields, and
+    Fields whose copy is not the ordinary case (the caller's ``Field.assign`` raises or
+    copies as it always did)."""
+    cdef list left = []
+    cdef object key, mine, src
+    cdef Py_ssize_t ni
+    for key, mine in self._storage.items():
+        src = theirs[key]
+        if mine is src:
+            continue
+        if type(mine) is not field_type or type(src) is not field_type:
+            left.append(key)
+            continue
+        if key in ghosts_only and not mine._zero_pending:
+            left.append(key)
+            continue
+        if src._zero_pending:
+            src._zeroed()
+        if src._data.shape != mine._data.shape or not _copy_buffer(mine._data, src._data):
+            left.append(key)
+            continue
+        mine._zero_pending = False
+    return left

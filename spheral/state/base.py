@@ -39,7 +39,7 @@ import numbers
 
 import numpy as np
 
-from .._kernels._registry import Registry
+from .._kernels._registry import Registry, assign_entries, snapshot_entries
 from ..errors import FieldError, RegistryKeyError, ValidationError
 from ..field import Field, FieldList
 from ..field_names import KEY_SEPARATOR, WILDCARD
@@ -323,8 +323,12 @@ class StateBase(Registry):
         self._node_lists = dict(source._node_lists)
         source._copy_extra_into(self)
         theirs = base._storage if base is not None else None
-        owned = {}
-        for key, v in list(self._storage.items()):
+        # Fields and arrays that can share base's entry or refill an owned one: one
+        # compiled pass (spheral._kernels._registry); the rest as below
+        owned, left = snapshot_entries(self, previous, theirs, names, Field, np.ndarray)
+        storage = self._storage
+        for key in left:
+            v = storage[key]
             if theirs is not None and isinstance(v, Field) and v.name not in names:
                 b = theirs.get(key)
                 if (isinstance(b, Field) and b is not v and b.node_list is v.node_list
@@ -369,7 +373,9 @@ class StateBase(Registry):
             raise RegistryKeyError(
                 f"{type(self).__name__}.assign: the source lacks keys {sorted(missing)[:10]}"
             )
-        for key, mine in list(self._storage.items()):
+        # the Fields in one compiled pass (spheral._kernels._registry); the rest as below
+        for key in assign_entries(self, theirs, ghosts_only, Field):
+            mine = self._storage[key]
             src = theirs[key]
             if mine is src:
                 continue

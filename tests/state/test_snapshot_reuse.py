@@ -104,3 +104,43 @@ def test_copy_state_from_refuses_another_registry_class():
     _, s = _state()
     with pytest.raises(sph.ValidationError, match="copy_state_from"):
         s.copy().copy_state().copy_state_from(sph.StateDerivatives())
+
+
+def _python_calls(fn):
+    """Python-level function calls made by ``fn()`` (what cProfile counts, builtins too)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    fn()
+    prof.disable()
+    return pstats.Stats(prof).total_calls
+
+
+@pytest.mark.parametrize("op", ["copy_state_from", "copy_changes_from", "assign"])
+def test_whole_state_copies_take_a_constant_number_of_calls(op):
+    """Snapshots and restores do not call Python per field once the shapes have settled."""
+    counts = []
+    for n_fields in (4, 40):
+        nl = sph.FluidNodeList("gas", n=20, dim=2)
+        state = sph.State()
+        fields = [sph.Field(f"q{k}", nl, (2,)) for k in range(n_fields)]
+        for k, f in enumerate(fields):
+            f[:] = k
+            state.enroll(f)
+        base = state.copy().copy_state()
+        snap = state.copy().copy_state()
+        for f in fields:
+            f[:] = -1.0
+        if op == "copy_state_from":
+            calls = _python_calls(lambda: snap.copy_state_from(state))
+            assert all(np.all(snap[state.key(f)].values == -1.0) for f in fields)
+        elif op == "copy_changes_from":
+            snap.copy_changes_from(state, base, {"q0"})
+            calls = _python_calls(lambda: snap.copy_changes_from(state, base, {"q0"}))
+        else:
+            calls = _python_calls(lambda: state.assign(base))
+            assert all(np.all(f.values == k) for k, f in enumerate(fields))
+        counts.append(calls)
+    assert counts[0] == counts[1], counts
