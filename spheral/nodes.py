@@ -4,6 +4,7 @@ import weakref
 
 import numpy as np
 
+from ._kernels._ghost_refresh import resize_ghost_rows as _resize_ghost_rows
 from .errors import FieldError, ValidationError
 from .field import Field, _check_name
 from .field_names import HydroFieldNames as HFN
@@ -58,7 +59,9 @@ class NodeList:
         self._dim = int(dim)
         self._n_internal = int(n)
         self._n_ghost = 0
-        self._attached = weakref.WeakSet()
+        # every Field on this list, by id, as weak references (a field that is no longer
+        # used removes itself); resized together when the node counts change
+        self._attached = {}
         self._fields = {}
         self.kernel_extent = _positive("kernel_extent", kernel_extent, owner)
         self.n_per_h = _positive("n_per_h", n_per_h, owner)
@@ -83,7 +86,9 @@ class NodeList:
         return field
 
     def _attach(self, field):
-        self._attached.add(field)
+        attached = self._attached
+        key = id(field)
+        attached[key] = weakref.ref(field, lambda _ref, key=key: attached.pop(key, None))
 
     # -- sizes --------------------------------------------------------------------------
     @property
@@ -124,7 +129,9 @@ class NodeList:
         if n_ghost == self._n_ghost:
             return
         self._n_ghost = n_ghost
-        for f in list(self._attached):
+        # the resizes that only move the end of the ghost rows inside a field's spare
+        # capacity are done in one compiled pass; the others by Field._resize
+        for f in _resize_ghost_rows(list(self._attached.values()), self._n_internal + n_ghost):
             f._resize(self._n_internal, self._n_internal, self.num_nodes)
 
     def resize(self, n_internal):
@@ -134,8 +141,10 @@ class NodeList:
             raise ValidationError(f"node list {self._name!r}: n must be >= 0, got {n_internal}")
         old = self._n_internal
         self._n_internal, self._n_ghost = n_internal, 0
-        for f in list(self._attached):
-            f._resize(old, n_internal, n_internal)
+        for ref in list(self._attached.values()):
+            f = ref()
+            if f is not None:
+                f._resize(old, n_internal, n_internal)
 
     # -- fields -------------------------------------------------------------------------
     @property

@@ -219,3 +219,33 @@ def refresh(dict plans, fields, type field_type, str position_name):
         if not _refresh_one(arr, p, ops):
             left.append(f)
     return left
+
+
+def resize_ghost_rows(list refs, Py_ssize_t n_total):
+    """Set the row count of the Fields behind ``refs`` (weak references) to ``n_total``
+    where only the ghost rows change and the field's buffer has room: ``Field._resize``'s
+    common case (ghosts are recreated every cycle within the spare rows), new rows 0.
+
+    Returns
+    -------
+    list
+        The live Fields whose buffer is too small, for ``Field._resize``.
+    """
+    cdef list left = []
+    cdef object ref, f, buf
+    cdef Py_ssize_t n_old
+    for ref in refs:
+        f = ref()
+        if f is None:
+            continue
+        n_old = f._data.shape[0]
+        if n_old == n_total:
+            continue
+        buf = f._buffer
+        if n_total > buf.shape[0]:
+            left.append(f)
+            continue
+        f._data = buf[:n_total]
+        if n_total > n_old:
+            f._data[n_old:] = 0.0
+    return left
