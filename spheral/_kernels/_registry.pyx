@@ -184,3 +184,50 @@ def assign_entries(Registry self, dict theirs, object ghosts_only, object field_
             continue
         mine._zero_pending = False
     return left
+
+
+# -- enrolment and zeroing ------------------------------------------------------------------
+from libc.string cimport memset
+
+
+def enroll_fields(Registry self, fields, dict node_lists):
+    """Enrol each Field of ``fields`` under ``"name|nodelist"`` (StateBase.key), recording
+    its node list in ``node_lists`` (name -> node list, first seen kept). Returns the keys."""
+    cdef list keys = []
+    cdef object f, nl
+    cdef str key, nl_name
+    for f in fields:
+        nl = f._node_list
+        nl_name = nl._name
+        key = f._name + "|" + nl_name
+        self._set(key, f)
+        if nl_name not in node_lists:
+            node_lists[nl_name] = nl
+        keys.append(key)
+    return keys
+
+
+cdef bint _fill_zero(object arr) except -1:
+    cdef Py_buffer b
+    PyObject_GetBuffer(arr, &b, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE)
+    try:
+        memset(b.buf, 0, b.len)     # +0.0 in every float64
+    finally:
+        PyBuffer_Release(&b)
+    return True
+
+
+def zero_fields(Registry self, object field_type):
+    """``Field.zero()`` of every Field entry (deferred for ``zero_on_demand`` fields), in
+    one call; returns the keys of the other entries, for the caller to zero."""
+    cdef list left = []
+    cdef object key, v
+    for key, v in self._storage.items():
+        if type(v) is field_type:
+            if v.zero_on_demand:
+                v._zero_pending = True
+            else:
+                _fill_zero(v._data)
+        else:
+            left.append(key)
+    return left

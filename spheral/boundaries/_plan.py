@@ -190,14 +190,10 @@ class GhostPlan:
                             positions, make_ops)
 
     def current(self, db, boundaries):
-        """True while the boundaries' node sets and the node lists are what it was built for."""
-        if self.epoch != _base.GHOST_EPOCH[0] or len(boundaries) != len(self.boundaries):
-            return False
-        if any(a is not b for a, b in zip(boundaries, self.boundaries)):
-            return False
-        lists = db.node_lists
-        return len(lists) == len(self.node_lists) and all(
-            a is b for a, b in zip(lists, self.node_lists))
+        """True while the boundaries' node sets and the node lists are what it was built for
+        (``boundaries`` a tuple)."""
+        return (self.epoch == _base.GHOST_EPOCH[0] and boundaries == self.boundaries
+                and db.node_lists == self.node_lists)
 
     def refresh(self, fields, positions_and_H=False):
         """Fill the ghost rows of ``fields`` (first those of every node list's position and
@@ -228,6 +224,8 @@ def ghost_plan(db, boundaries):
     when some boundary keeps its own mapping (the refresh then goes through its methods)."""
     c = _cache(db)
     plan = c.plan
+    if type(boundaries) is not tuple:
+        boundaries = tuple(boundaries)
     if plan is not None and plan.current(db, boundaries):
         return plan
     forms = []
@@ -237,7 +235,7 @@ def ghost_plan(db, boundaries):
             c.plan = None
             return None
         forms.append(f)
-    keep = plan._ops if plan is not None and plan.boundaries == tuple(boundaries) else None
+    keep = plan._ops if plan is not None and plan.boundaries == boundaries else None
     if keep is not None and len(keep) > 256:
         keep = None
     c.plan = plan = GhostPlan(db, boundaries, forms, keep)

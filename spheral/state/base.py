@@ -39,7 +39,7 @@ import numbers
 
 import numpy as np
 
-from .._kernels._registry import Registry, assign_entries, snapshot_entries
+from .._kernels._registry import Registry, assign_entries, enroll_fields, snapshot_entries
 from ..errors import FieldError, RegistryKeyError, ValidationError
 from ..field import Field, FieldList
 from ..field_names import KEY_SEPARATOR, WILDCARD
@@ -91,10 +91,7 @@ class StateBase(Registry):
 
     # -- enrolment ----------------------------------------------------------------------
     def _enroll_field(self, field):
-        key = self.key(field)
-        self._set(key, field)
-        self._node_lists.setdefault(field.node_list.name, field.node_list)
-        return key
+        return enroll_fields(self, (field,), self._node_lists)[0]
 
     def enroll(self, obj, value=None):
         """Enrol a Field, every Field of a FieldList, or ``value`` under the string key ``obj``.
@@ -112,9 +109,9 @@ class StateBase(Registry):
             The key(s) enrolled.
         """
         if isinstance(obj, Field):
-            return self._enroll_field(obj)
+            return enroll_fields(self, (obj,), self._node_lists)[0]
         if isinstance(obj, FieldList):
-            return [self._enroll_field(f) for f in obj]
+            return enroll_fields(self, obj._fields, self._node_lists)
         if isinstance(obj, str):
             if not obj:
                 raise ValidationError("StateBase.enroll: key must be a non-empty string")

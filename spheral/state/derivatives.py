@@ -4,6 +4,7 @@ import numbers
 
 import numpy as np
 
+from .._kernels._registry import zero_fields
 from ..field import Field
 from .base import StateBase
 
@@ -37,7 +38,9 @@ class StateDerivatives(StateBase):
         type; lists, dicts and sets are emptied; objects with a ``zero()`` method have it
         called. Anything else (e.g. a kernel object) is left alone.
         """
-        for key, v in list(self._storage.items()):
+        # the Fields in one compiled pass (spheral._kernels._registry); the rest here
+        for key in zero_fields(self, Field):
+            v = self._storage[key]
             if isinstance(v, Field):
                 v.zero()
             elif isinstance(v, np.ndarray):

@@ -1,6 +1,7 @@
 """State: the registry of evolving fields and their update policies."""
 
 from .._kernels import _policy_ops as _ops
+from .._kernels._registry import enroll_fields
 from .._kernels._update import apply_compiled, apply_policies, resolve_order
 from ..errors import RegistryKeyError, UnknownDependencyError, ValidationError
 from ..field import Field
@@ -87,18 +88,22 @@ class State(StateBase):
                 f"State.enroll({StateBase.key(obj)!r}): policy must be an UpdatePolicyBase, "
                 f"got {type(policy).__name__}"
             )
+        if isinstance(obj, Field):
+            key = enroll_fields(self, (obj,), self._node_lists)[0]
+            if policy is not None:
+                self._add_policy(key, policy)
+            return key
         keys = super().enroll(obj)
         if policy is not None:
-            if isinstance(obj, Field) or policy.clone_per_field():
-                for k in [keys] if isinstance(keys, str) else keys:
+            if policy.clone_per_field():
+                for k in keys:
                     self._add_policy(k, policy)
             else:
                 self._add_policy(StateBase.key(obj), policy)
         return keys
 
     def _add_policy(self, key, policy):
-        name, _ = self.split_key(key)
-        self._policies.setdefault(name, {})[key] = policy
+        self._policies.setdefault(key.rpartition(KEY_SEPARATOR)[0], {})[key] = policy
         self._policy_version += 1
 
     def add_policy(self, key, policy):
