@@ -231,3 +231,64 @@ def zero_fields(Registry self, object field_type):
         else:
             left.append(key)
     return left
+
+
+# -- internal values of every entry (CheapSynchronousRK2's stored midpoint derivatives) --------
+import numbers as _numbers
+import numpy as _np
+
+
+cdef object _internal(object v, object field_type):
+    # the internal rows of a Field (a pending zero filled), or the array itself
+    if isinstance(v, field_type):
+        if v._zero_pending:
+            v._zeroed()
+        return v._data[:v._node_list._n_internal]
+    return v
+
+
+def save_internal(Registry self, dict previous, object field_type):
+    """``{key: copy}`` of the internal values of every Field, of every float array and of
+    every number entry; arrays of ``previous`` of the same shape and dtype are refilled in
+    place instead of allocated."""
+    cdef dict out = {}
+    cdef object key, v, src, old
+    for key, v in self._storage.items():
+        if isinstance(v, field_type) or type(v) is _np.ndarray:
+            src = _internal(v, field_type)
+            old = previous.get(key)
+            if (type(old) is _np.ndarray and old.shape == src.shape and old.dtype == src.dtype
+                    and old.flags.c_contiguous and old.flags.writeable
+                    and src.flags.c_contiguous and _copy_buffer(old, src)):
+                out[key] = old
+            else:
+                out[key] = _np.array(src, copy=True)
+        elif isinstance(v, _np.ndarray):
+            out[key] = v.copy()
+        elif isinstance(v, _numbers.Number):
+            out[key] = v
+    return out
+
+
+def load_internal(Registry self, dict saved, object field_type):
+    """Write ``saved`` (from :func:`save_internal`) into the internal values of this
+    registry's Fields and arrays. Returns None, without writing, when some Field or array
+    has no saved value of its shape; else the keys of the number entries that ``saved``
+    holds (for the caller to enrol)."""
+    cdef list numbers_left = []
+    cdef list pairs = []
+    cdef object key, v, dst, old
+    for key, v in self._storage.items():
+        if isinstance(v, field_type) or isinstance(v, _np.ndarray):
+            dst = _internal(v, field_type)
+            old = saved.get(key)
+            if old is None or _np.shape(old) != dst.shape:
+                return None
+            pairs.append((dst, old))
+        elif isinstance(v, _numbers.Number) and key in saved:
+            numbers_left.append(key)
+    for dst, old in pairs:
+        if not (dst.flags.c_contiguous and type(old) is _np.ndarray and old.flags.c_contiguous
+                and old.dtype == dst.dtype and _copy_buffer(dst, old)):
+            dst[...] = old
+    return numbers_left

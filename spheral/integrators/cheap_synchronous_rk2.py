@@ -1,9 +1,8 @@
 """CheapSynchronousRK2: midpoint RK2 that predicts the midpoint with last step's derivatives."""
 
-import numbers
-
 import numpy as np
 
+from .._kernels._registry import load_internal, save_internal
 from ..field import Field
 from .base import Integrator
 
@@ -63,15 +62,9 @@ class CheapSynchronousRK2(Integrator):
         self._midpoint_cycle = None
 
     def _remember(self, derivs):
-        saved = {}
-        for key, v in derivs.items():
-            if isinstance(v, Field):
-                saved[key] = v.values.copy()
-            elif isinstance(v, np.ndarray):
-                saved[key] = v.copy()
-            elif isinstance(v, numbers.Number):
-                saved[key] = v
-        self._midpoint = saved
+        # the internal values of every derivative field, array and number, refilling the
+        # arrays of the previous step in place (one compiled pass)
+        self._midpoint = save_internal(derivs, self._midpoint or {}, Field)
         self._midpoint_cycle = self.current_cycle
 
     def _recall(self, derivs):
@@ -79,20 +72,11 @@ class CheapSynchronousRK2(Integrator):
         saved = self._midpoint
         if saved is None or self._midpoint_cycle != self.current_cycle:
             return False
-        entries = derivs.items()
-        for key, v in entries:
-            if isinstance(v, (Field, np.ndarray)):
-                old = saved.get(key)
-                shape = v.values.shape if isinstance(v, Field) else v.shape
-                if old is None or np.shape(old) != shape:
-                    return False
-        for key, v in entries:
-            if isinstance(v, Field):
-                v.values[...] = saved[key]
-            elif isinstance(v, np.ndarray):
-                v[...] = saved[key]
-            elif isinstance(v, numbers.Number) and key in saved:
-                derivs.enroll(key, saved[key])
+        numbers_left = load_internal(derivs, saved, Field)
+        if numbers_left is None:
+            return False
+        for key in numbers_left:
+            derivs.enroll(key, saved[key])
         return True
 
     def restart_state(self):
@@ -100,7 +84,8 @@ class CheapSynchronousRK2(Integrator):
         if self._midpoint is None:
             return {"has_midpoint": False}
         return {"has_midpoint": True, "midpoint_cycle": int(self._midpoint_cycle),
-                "midpoint": {k: np.asarray(v) for k, v in self._midpoint.items()}}
+                # copies: the stored arrays are refilled in place by the next step
+                "midpoint": {k: np.array(v, copy=True) for k, v in self._midpoint.items()}}
 
     def restore_restart_state(self, values):
         """Inverse of :meth:`restart_state`."""
