@@ -120,6 +120,7 @@ def apply_policies(list order, object state, object derivs, double multiplier, d
 
 import numpy as np
 
+from spheral._kernels import _eos
 from spheral._kernels import _policy_ops as _c
 
 cdef enum:
@@ -131,6 +132,8 @@ cdef enum:
     K_PURE_REPLACE_BOUNDED = 5
     K_REPLACE_BOUNDED = 6
     K_MAX_REPLACE = 7
+    K_EOS_PRESSURE = 8
+    K_EOS_SOUND_SPEED = 9
 
 
 cdef object _flat_internal(object field):
@@ -156,6 +159,8 @@ cdef bint _compiled(int kind, str key, object policy, object state, object deriv
     if type(f) is not field_type:
         return False
     nl = f._node_list
+    if kind == K_EOS_PRESSURE or kind == K_EOS_SOUND_SPEED:
+        return _eos_op(kind, f, nl, state._storage, field_type)
     if time_advance_only:
         if kind == K_REPLACE:
             kind = K_INCREMENT
@@ -222,6 +227,30 @@ cdef bint _compiled(int kind, str key, object policy, object state, object deriv
     return bad < 0
 
 
+cdef bint _eos_op(int kind, object f, object nl, dict storage, object field_type) except -1:
+    # PressurePolicy / SoundSpeedPolicy with an EOS that has a compiled form
+    cdef object rho, eps, eos, method, form, bad
+    rho = storage.get("mass density|" + nl._name)
+    eps = storage.get("specific thermal energy|" + nl._name)
+    if type(rho) is not field_type or type(eps) is not field_type or f._shape != () \
+            or rho._node_list is not nl or eps._node_list is not nl \
+            or rho._shape != () or eps._shape != ():
+        return False
+    eos = getattr(nl, "eos", None)
+    method = getattr(eos, "fused_form", None)
+    if method is None:
+        return False
+    form = method()
+    if form is None:
+        return False
+    if kind == K_EOS_PRESSURE:
+        bad = _eos.update_pressure(form, _flat_internal(rho), _flat_internal(eps),
+                                   _flat_internal(f))
+    else:
+        bad = _eos.update_sound_speed(form, _flat_internal(eps), _flat_internal(f))
+    return bad < 0
+
+
 def apply_compiled(list order, object state, object derivs, double multiplier, double t,
                    double dt, bint time_advance_only, bint dependent_only,
                    object snapshot, object restore, object check, dict kinds,
@@ -247,6 +276,7 @@ def apply_compiled(list order, object state, object derivs, double multiplier, d
         kind = kind_obj
         if dependent_only and (kind == K_INCREMENT or kind == K_INCREMENT_BOUNDED
                                or (kind == K_PYTHON and policy.independent())):
+            # (the EOS and replacement ops are dependent: they keep multiplier and dt)
             m = 0.0
             tdt = 0.0
         if kind != K_PYTHON and _compiled(kind, key, policy, state, derivs, m,

@@ -413,13 +413,19 @@ class MaxReplaceState(PureReplaceState):
 _COMPILED_KINDS = {}
 # what a class must not override outside this module to keep its compiled op
 _OP_METHODS = ("update", "update_as_increment", "_increment", "_derivative", "derivative_keys",
-               "_replace", "_replacement", "replacement_key", "independent", "clone_per_field")
+               "_replace", "_replacement", "replacement_key", "independent", "clone_per_field",
+               "_fused", "_raise", "_method")
+# the modules whose definitions of those the ops reproduce
+_OP_MODULES = (__name__, "spheral.physics.hydro.policies")
 
 
 def _init_kinds():
+    from ..physics.hydro.policies import PressurePolicy, SoundSpeedPolicy
+
     _COMPILED_KINDS.update({
         IncrementState: 1, IncrementBoundedState: 2, PureReplaceState: 3, ReplaceState: 4,
-        PureReplaceBoundedState: 5, ReplaceBoundedState: 6, MaxReplaceState: 7})
+        PureReplaceBoundedState: 5, ReplaceBoundedState: 6, MaxReplaceState: 7,
+        PressurePolicy: 8, SoundSpeedPolicy: 9})
 
 
 def compiled_kind(cls):
@@ -437,6 +443,6 @@ def compiled_kind(cls):
         return 0
     for name in _OP_METHODS:
         owner = next((c for c in cls.__mro__ if name in c.__dict__), None)
-        if owner is not None and owner.__module__ != __name__:
+        if owner is not None and owner.__module__ not in _OP_MODULES:
             return 0
     return _COMPILED_KINDS[base]

@@ -160,3 +160,62 @@ def test_a_pending_zero_derivative_counts_as_zeros():
     before = q.values.copy()
     state.update(derivs, 1.0, 0.0, 1.0)
     np.testing.assert_array_equal(q.values, np.clip(before, -0.3, 0.3))
+
+
+def _eos_state(eos, compiled, policy_cls):
+    from spheral.physics.hydro.policies import PressurePolicy, SoundSpeedPolicy  # noqa: F401
+
+    rng = np.random.default_rng(5)
+    nl = sph.FluidNodeList("gas", n=9, dim=1, eos=eos)
+    nl.mass_density[:] = 1.0 + rng.random(9)
+    nl.specific_thermal_energy[:] = rng.random(9)
+    target = sph.Field("target", nl, ())
+    state = sph.State()
+    state.compiled_ops = compiled
+    state.enroll(nl.mass_density)
+    state.enroll(nl.specific_thermal_energy)
+    state.enroll(target, policy_cls())
+    return state, nl, target
+
+
+class _PlainGas:
+    """An EOS without a compiled form (a plugin's, duck-typed)."""
+
+    def pressure(self, rho, eps, out=None):
+        r = 0.4 * np.asarray(rho) * np.asarray(eps)
+        if out is None:
+            return r
+        out[...] = r
+        return out
+
+    def sound_speed(self, rho, eps, out=None):
+        r = np.sqrt(0.56 * np.maximum(np.asarray(eps), 0.0)) + 0 * np.asarray(rho)
+        if out is None:
+            return r
+        out[...] = r
+        return out
+
+
+@pytest.mark.parametrize("which", ["pressure", "sound speed"])
+@pytest.mark.parametrize("eos", ["gamma law", "plain"])
+def test_equation_of_state_ops(which, eos):
+    from spheral.physics.hydro.policies import PressurePolicy, SoundSpeedPolicy
+
+    cls = PressurePolicy if which == "pressure" else SoundSpeedPolicy
+    make = (lambda: sph.GammaLawGas(gamma=1.4, mu=1.0)) if eos == "gamma law" else _PlainGas
+    out = []
+    for compiled in (True, False):
+        state, nl, target = _eos_state(make(), compiled, cls)
+        state.update(sph.StateDerivatives(), 0.1, 0.0, 0.1)
+        out.append(target.values.copy())
+    assert out[0].tobytes() == out[1].tobytes()
+    expect = (0.4 * nl.mass_density.values * nl.specific_thermal_energy.values
+              if which == "pressure" else np.sqrt(0.56 * nl.specific_thermal_energy.values))
+    np.testing.assert_allclose(out[0], expect, rtol=1e-14)
+    # a non-finite result is the policy's own error, the field unchanged
+    state, nl, target = _eos_state(make(), True, cls)
+    target[:] = 3.0
+    nl.specific_thermal_energy[4] = np.inf
+    with pytest.raises(sph.NonFiniteError, match=r"'target\|gas'.*\[4\]"):
+        state.update(sph.StateDerivatives(), 0.1, 0.0, 0.1)
+    np.testing.assert_array_equal(target.values, 3.0)
