@@ -292,3 +292,39 @@ def load_internal(Registry self, dict saved, object field_type):
                 and old.dtype == dst.dtype and _copy_buffer(dst, old)):
             dst[...] = old
     return numbers_left
+
+
+def same_objects(tuple a, tuple b):
+    """True when the tuples hold the same objects (``is``) in the same places."""
+    cdef Py_ssize_t i, n = len(a)
+    if len(b) != n:
+        return False
+    for i in range(n):
+        if a[i] is not b[i]:
+            return False
+    return True
+
+
+def field_data(tuple fields, object field_type):
+    """The storage (``all_values``) of each Field of ``fields``, pending zeros filled; None
+    if some entry is not a Field."""
+    cdef list out = []
+    cdef object f
+    for f in fields:
+        if not isinstance(f, field_type):
+            return None
+        if f._zero_pending:
+            f._zeroed()
+        out.append(f._data)
+    return tuple(out)
+
+
+def claim_data(tuple fields):
+    """``Field.overwrite()`` of each field: its storage, a pending zero dropped (the caller
+    writes every value it relies on)."""
+    cdef list out = []
+    cdef object f
+    for f in fields:
+        f._zero_pending = False
+        out.append(f._data)
+    return tuple(out)

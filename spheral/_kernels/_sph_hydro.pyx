@@ -917,6 +917,27 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     are not computed: the velocity-gradient correction or the summed density is not
     wanted then.
     """
+    return _sph_pairs(pi, pj, dim, kind, norm, x, v, H, m, rho, P, cs, omega, list_id, Cl, Cq,
+                      eps2, linear_in_expansion, quadratic_in_expansion, balsara, fshear,
+                      limiter, DvDxQ, eta_crit, eta_fold, eps_tensile, n_tensile, WnPerh,
+                      xsph, compatible, DvDt, DepsDt, DvDx, Mc, rho_sum, wsum, nneigh, max_q,
+                      xsph_dv, xsph_w, pacc, n_positive)
+
+
+cdef Py_ssize_t _sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
+                             const double[:, ::1] x, const double[:, ::1] v, const double[:, ::1] H,
+                             const double[::1] m, const double[::1] rho, const double[::1] P,
+                             const double[::1] cs, const double[::1] omega, const int64_t[::1] list_id,
+                             double Cl, double Cq, double eps2, bint linear_in_expansion,
+                             bint quadratic_in_expansion, bint balsara, const double[::1] fshear,
+                             bint limiter, const double[:, ::1] DvDxQ, double eta_crit, double eta_fold,
+                             double eps_tensile, double n_tensile, double WnPerh,
+                             bint xsph, bint compatible,
+                             double[:, ::1] DvDt, double[::1] DepsDt, double[:, ::1] DvDx, double[:, ::1] Mc,
+                             double[::1] rho_sum, double[::1] wsum, double[::1] nneigh, double[::1] max_q,
+                             double[:, ::1] xsph_dv, double[::1] xsph_w, double[:, ::1] pacc,
+                             Py_ssize_t n_positive) except -2:
+    
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
     cdef Py_ssize_t DD = dim * dim
     cdef _Hydro A
@@ -1030,6 +1051,129 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     if nomem:
         raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
     return bad
+
+
+cdef class HydroPass:
+    """The hydro pair pass with its arguments prepared: options once, arrays when they change.
+
+    A physics package builds one when its options or connectivity change, sets the arrays
+    with :meth:`bind` when their storage changes (typed views are taken once there, not per
+    evaluation) and calls :meth:`run` per evaluation. ``sph_pairs`` documents the
+    arguments; the optional arrays are None when their feature is off (``fshear`` without
+    ``balsara``, ``DvDxQ`` without ``limiter``, the XSPH sums without ``xsph``, ``pacc``
+    without ``compatible``, ``Mc`` without the velocity-gradient correction and
+    ``rho_sum`` without the summed density). ``fshear`` and ``pacc``, which change with
+    every evaluation, are set by :meth:`set_fshear` and :meth:`set_pacc`.
+
+    Parameters (keywords)
+    ---------------------
+    dim, kind, norm
+        Dimension and kernel (``kernel.kind``, ``kernel.norm``).
+    Cl, Cq, eps2, linear_in_expansion, quadratic_in_expansion, balsara, limiter,
+    eta_crit, eta_fold
+        The viscosity.
+    eps_tensile, n_tensile, WnPerh
+        The tensile correction.
+    xsph, compatible
+        The XSPH sums and the per-pair accelerations of compatible energy.
+    """
+
+    cdef int dim, kind
+    cdef double norm, Cl, Cq, eps2, eta_crit, eta_fold, eps_tensile, n_tensile, WnPerh
+    cdef bint linear, quadratic, balsara, limiter, xsph, compatible, bound
+    cdef const int64_t[::1] pi, pj, list_id
+    cdef const double[:, ::1] x, v, H, DvDxQ
+    cdef const double[::1] m, rho, P, cs, omega, fshear
+    cdef double[:, ::1] DvDt, DvDx, Mc, xsph_dv, pacc
+    cdef double[::1] DepsDt, rho_sum, wsum, nneigh, max_q, xsph_w
+    cdef object _none1, _none2, _noneD    # zero-row stand-ins for the features that are off
+
+    def __init__(self, *, int dim, int kind, double norm, double Cl, double Cq, double eps2,
+                 bint linear_in_expansion, bint quadratic_in_expansion, bint balsara,
+                 bint limiter, double eta_crit, double eta_fold, double eps_tensile,
+                 double n_tensile, double WnPerh, bint xsph, bint compatible):
+        import numpy as np
+        self.dim = dim
+        self.kind = kind
+        self.norm = norm
+        self.Cl = Cl
+        self.Cq = Cq
+        self.eps2 = eps2
+        self.linear = linear_in_expansion
+        self.quadratic = quadratic_in_expansion
+        self.balsara = balsara
+        self.limiter = limiter
+        self.eta_crit = eta_crit
+        self.eta_fold = eta_fold
+        self.eps_tensile = eps_tensile
+        self.n_tensile = n_tensile
+        self.WnPerh = WnPerh
+        self.xsph = xsph
+        self.compatible = compatible
+        self.bound = False
+        self._none1 = np.zeros(1)
+        self._none2 = np.zeros((0, dim * dim))
+        self._noneD = np.zeros((1, dim))
+
+    def options(self):
+        """The options as a tuple (what a package compares to know they changed)."""
+        return (self.dim, self.kind, self.norm, self.Cl, self.Cq, self.eps2, self.linear,
+                self.quadratic, self.balsara, self.limiter, self.eta_crit, self.eta_fold,
+                self.eps_tensile, self.n_tensile, self.WnPerh, self.xsph, self.compatible)
+
+    def bind(self, pi, pj, list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx, wsum,
+             nneigh, max_q, *, fshear=None, DvDxQ=None, Mc=None, rho_sum=None,
+             xsph_dv=None, xsph_w=None, pacc=None):
+        """Take typed views of the arrays (``H`` and ``DvDx`` as ``(n, dim*dim)`` rows)."""
+        self.pi = pi
+        self.pj = pj
+        self.list_id = list_id
+        self.x = x
+        self.v = v
+        self.H = H
+        self.m = m
+        self.rho = rho
+        self.P = P
+        self.cs = cs
+        self.omega = omega
+        self.DvDt = DvDt
+        self.DepsDt = DepsDt
+        self.DvDx = DvDx
+        self.wsum = wsum
+        self.nneigh = nneigh
+        self.max_q = max_q
+        self.fshear = fshear if fshear is not None else self._none1
+        self.DvDxQ = DvDxQ if DvDxQ is not None else self._none2
+        self.Mc = Mc if Mc is not None else self._none2
+        self.rho_sum = rho_sum if rho_sum is not None else self._none1[:0]
+        self.xsph_dv = xsph_dv if xsph_dv is not None else self._noneD
+        self.xsph_w = xsph_w if xsph_w is not None else self._none1
+        self.pacc = pacc if pacc is not None else self._noneD
+        if self.limiter and DvDxQ is None or self.xsph and (xsph_dv is None or xsph_w is None):
+            self.bound = False
+            raise ValueError("HydroPass.bind: an array of a feature that is on is missing")
+        self.bound = True
+
+    def set_fshear(self, fshear):
+        """Rebind the Balsara shear factors (computed per evaluation)."""
+        self.fshear = fshear if fshear is not None else self._none1
+
+    def set_pacc(self, pacc):
+        """Rebind the per-pair accelerations (their storage grows with the pair count)."""
+        self.pacc = pacc if pacc is not None else self._noneD
+
+    def run(self, Py_ssize_t n_positive=0):
+        """The pair pass over the bound arrays; returns what ``sph_pairs`` returns."""
+        if not self.bound:
+            raise ValueError("HydroPass.run: bind the arrays first")
+        return _sph_pairs(self.pi, self.pj, self.dim, self.kind, self.norm, self.x, self.v,
+                          self.H, self.m, self.rho, self.P, self.cs, self.omega, self.list_id,
+                          self.Cl, self.Cq, self.eps2, self.linear, self.quadratic,
+                          self.balsara, self.fshear, self.limiter, self.DvDxQ, self.eta_crit,
+                          self.eta_fold, self.eps_tensile, self.n_tensile, self.WnPerh,
+                          self.xsph, self.compatible, self.DvDt, self.DepsDt, self.DvDx,
+                          self.Mc, self.rho_sum, self.wsum, self.nneigh, self.max_q,
+                          self.xsph_dv, self.xsph_w, self.pacc, n_positive)
 
 
 cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double* prep,

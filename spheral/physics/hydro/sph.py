@@ -27,6 +27,8 @@ The artificial viscosity runs as a pre-subpackage and the smoothing-scale update
 post-subpackage.
 """
 
+import operator
+
 import numpy as np
 
 from ...eos import fused_form_of
@@ -40,6 +42,8 @@ from ..base import Physics
 from ..smoothing_scale import H_METHODS, SmoothingScale
 from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
 from ...boundaries._plan import refresh_ghosts
+from ..._kernels._registry import claim_data, field_data
+from ..._kernels._registry import same_objects as _same_objects
 from ._layout import Layout
 from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
 
@@ -225,6 +229,7 @@ class SPH(Physics):
         if f is None or f.node_list is not nl:
             f = Field(name, nl, shape, fill)
             self._fields[key] = f
+            self._scratch.pop("output fields", None)   # holds the fields it replaces
         return f
 
     def _derivative_field(self, name, nl, shape):
@@ -389,9 +394,12 @@ class SPH(Physics):
         lay = self._layout(db, cm)
         pi, pj = lay.pairs()
         n, D = lay.n_total, db.dim
-        x = lay.gather(HFN.position)
-        H = lay.gather(HFN.H).reshape(n, D * D)
-        m = lay.gather(HFN.mass)
+        if lay.single:
+            nl0 = lay.lists[0]
+            x, H, m = field_data((nl0.position, nl0.H, nl0.mass), Field)
+        else:
+            x, H, m = lay.gather(HFN.position), lay.gather(HFN.H), lay.gather(HFN.mass)
+        H = H.reshape(n, D * D)
         # accumulators: the pair pass zeroes them itself (zero=True)
         rho = self._buffer("density pairs", (n,))
         wsum = self._buffer("density wsum", (n,))
@@ -441,67 +449,86 @@ class SPH(Physics):
         def dfields(name):
             return [self._fields[(name, nl.name)] for nl in lists]
 
-        x = lay.gather_fields(sfields(HFN.position))
-        v = lay.gather_fields(sfields(HFN.velocity))
-        H = lay.gather_fields(sfields(HFN.H)).reshape(n, D * D)
-        m = lay.gather_fields(sfields(HFN.mass))
-        rho = lay.gather_fields(sfields(HFN.mass_density))
-        P = lay.gather_fields(sfields(HFN.pressure))
-        cs = lay.gather_fields(sfields(HFN.sound_speed))
-        if self.gradh:
-            omega = lay.gather_fields(sfields(HFN.omega_gradh))   # the pair pass takes 1/Omega
+        ins = self._inputs(lay, state) if lay.single else None
+        if ins is not None:
+            # one node list: the fields' own storage, found in two calls
+            x, v, H, m, rho, P, cs, omega = ins
+            H = H.reshape(n, D * D)
+            if omega is None:
+                omega = self._ones(n)
         else:
-            omega = self._ones(n)
+            x = lay.gather_fields(sfields(HFN.position))
+            v = lay.gather_fields(sfields(HFN.velocity))
+            H = lay.gather_fields(sfields(HFN.H)).reshape(n, D * D)
+            m = lay.gather_fields(sfields(HFN.mass))
+            rho = lay.gather_fields(sfields(HFN.mass_density))
+            P = lay.gather_fields(sfields(HFN.pressure))
+            cs = lay.gather_fields(sfields(HFN.sound_speed))
+            if self.gradh:
+                omega = lay.gather_fields(sfields(HFN.omega_gradh))   # the pass takes 1/Omega
+            else:
+                omega = self._ones(n)
         # the pair pass checks rho > 0 (internal nodes of one list, every node of several)
         # before its loop
         n_positive = lists[0].n_internal if lay.single else n
 
         Q = self.Q
-        dummy1 = self._buffer("dummy1", (1,))
-        dummy2 = self._buffer("dummy2", (1, D * D))
+        gradQ = None
         if Q.needs_gradient:
             from ..viscosity import Q_VELOCITY_GRADIENT
             gradQ = lay.gather_fields(sfields(Q_VELOCITY_GRADIENT)).reshape(n, D * D)
-        fshear = Q.shear_factors(gradQ, H, cs, D) if Q.balsara else dummy1
-        DvDxQ = gradQ if Q.limiter else dummy2
-        n_per_h = lists[0].n_per_h
-        eta_crit = getattr(Q, "eta_crit_frac", 1.0) / n_per_h
-        eta_fold = getattr(Q, "eta_fold_frac", 0.2) / n_per_h
-        WnPerh = self._w_at(1.0 / n_per_h)
 
         # the pair loop overwrites its outputs (zero=False); the node pass writes only
         # internal nodes of DrhoDt and DxDt (their ghost rows are zeroed)
-        DvDt = self._out(lay, dfields(HFN.hydro_acceleration), (n, D), zero=False)
-        DepsDt = self._out(lay, dfields(HFN.delta_specific_thermal_energy), (n,), zero=False)
-        DvDx = self._out(lay, dfields(HFN.velocity_gradient), (n, D, D), zero=False).reshape(n, D * D)
-        wsum = self._out(lay, dfields(HFN.weighted_neighbor_sum), (n,), zero=False)
-        max_q = self._out(lay, dfields(HFN.max_viscous_pressure), (n,), zero=False)
-        DrhoDt = self._out(lay, dfields(HFN.delta_mass_density), (n,), zero="ghosts")
-        DxDt = self._out(lay, dfields(HFN.delta_position), (n, D), zero="ghosts")
-        if self.density_update == "sum":
-            rho_sum = self._out(lay, dfields(HFN.new_mass_density), (n,), zero=False)
+        rho_sum = xsph_w = xsph_dv = Mc = None
+        if lay.single:
+            outs = claim_data(self._outputs(lists[0]))
+            DvDt, DepsDt, DvDx, wsum, max_q, DrhoDt, DxDt = outs[:7]
+            DvDx = DvDx.reshape(n, D * D)
+            ni = lists[0].n_internal
+            DrhoDt[ni:] = 0.0
+            DxDt[ni:] = 0.0
+            k = 7
+            if self.density_update == "sum":
+                rho_sum = outs[k]
+                k += 1
+            if self.xsph:
+                xsph_w, xsph_dv = outs[k:k + 2]
         else:
-            rho_sum = self._buffer("none", (0,))  # no rows: the pair loop skips the density sum
-        if self.xsph:
-            xsph_w = self._out(lay, dfields(HFN.xsph_weight_sum), (n,), zero=False)
-            xsph_dv = self._out(lay, dfields(HFN.xsph_delta_v), (n, D), zero=False)
-        else:
-            xsph_w, xsph_dv = dummy1, self._buffer("dummy3", (1, D))
+            DvDt = self._out(lay, dfields(HFN.hydro_acceleration), (n, D), zero=False)
+            DepsDt = self._out(lay, dfields(HFN.delta_specific_thermal_energy), (n,),
+                               zero=False)
+            DvDx = self._out(lay, dfields(HFN.velocity_gradient), (n, D, D),
+                             zero=False).reshape(n, D * D)
+            wsum = self._out(lay, dfields(HFN.weighted_neighbor_sum), (n,), zero=False)
+            max_q = self._out(lay, dfields(HFN.max_viscous_pressure), (n,), zero=False)
+            DrhoDt = self._out(lay, dfields(HFN.delta_mass_density), (n,), zero="ghosts")
+            DxDt = self._out(lay, dfields(HFN.delta_position), (n, D), zero="ghosts")
+            if self.density_update == "sum":
+                rho_sum = self._out(lay, dfields(HFN.new_mass_density), (n,), zero=False)
+            if self.xsph:
+                xsph_w = self._out(lay, dfields(HFN.xsph_weight_sum), (n,), zero=False)
+                xsph_dv = self._out(lay, dfields(HFN.xsph_delta_v), (n, D), zero=False)
         if self.correct_velocity_gradient:
             Mc = self._buffer("M", (n, D * D))
-        else:
-            Mc = self._buffer("none2", (0, D * D))  # no rows: not accumulated
         nneigh = self._buffer("nneigh", (n,))
         pairs = self._pairs
-        pacc = pairs.resize(pi.shape[0]) if self.compatible_energy else self._buffer("dummy4", (1, D))
+        pacc = pairs.resize(pi.shape[0]) if self.compatible_energy else None
 
-        bad = _sph.sph_pairs(pi, pj, D, self.kernel.kind, self.kernel.norm, x, v, H, m, rho, P, cs,
-                       omega, lay.list_id, Q.Cl, Q.Cq, Q.epsilon2, Q.linear_in_expansion,
-                       Q.quadratic_in_expansion, Q.balsara, fshear, Q.limiter, DvDxQ,
-                       eta_crit, eta_fold, self.epsilon_tensile, self.n_tensile, WnPerh,
-                       self.xsph, self.compatible_energy,
-                       DvDt, DepsDt, DvDx, Mc, rho_sum, wsum, nneigh, max_q, xsph_dv, xsph_w, pacc,
-                       n_positive)
+        hp = self._hydro_pass(lists[0].n_per_h)
+        arrays = (pi, pj, lay.list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx, wsum,
+                  nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc, gradQ)
+        bound = self._scratch.get("hydro pass arrays")
+        if bound is None or bound[0] is not hp or not _same_objects(bound[1], arrays):
+            # new storage (a new layout, other ghost counts, another State): new views
+            hp.bind(pi, pj, lay.list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx,
+                    wsum, nneigh, max_q, DvDxQ=gradQ if Q.limiter else None, Mc=Mc,
+                    rho_sum=rho_sum, xsph_dv=xsph_dv, xsph_w=xsph_w)
+            self._scratch["hydro pass arrays"] = (hp, arrays)
+        if Q.balsara:
+            hp.set_fshear(Q.shear_factors(gradQ, H, cs, D))
+        hp.set_pacc(pacc)
+        bad = hp.run(n_positive)
         if bad >= 0:
             names = [nl.name for nl in lists
                      if np.any(~(state[HFN.mass_density + KEY_SEPARATOR + nl.name].values > 0.0))]
@@ -518,11 +545,16 @@ class SPH(Physics):
 
         votes = np.full(4, np.inf)
         where = np.full(4, -1, dtype=np.int64)
+        none_rows = self._buffer("none rows", (0, D * D))
+        none = self._buffer("none", (0,))
         for k, nl, s, ni in lay.segments():
             _sph.finish_nodes(s, ni, D, self.w0, self.correct_velocity_gradient, float(2 ** D),
-                              v, H, m, rho, cs, nneigh, Mc, DvDx, DrhoDt, DxDt, self.xsph,
-                              xsph_dv, xsph_w, rho_sum, self.density_update == "sum", DvDt,
-                              max_q, self.cfl, votes, where)
+                              v, H, m, rho, cs, nneigh, none_rows if Mc is None else Mc, DvDx,
+                              DrhoDt, DxDt, self.xsph,
+                              self._buffer("dummy3", (1, D)) if xsph_dv is None else xsph_dv,
+                              none if xsph_w is None else xsph_w,
+                              none if rho_sum is None else rho_sum,
+                              self.density_update == "sum", DvDt, max_q, self.cfl, votes, where)
         self._votes = (votes, where, lay.offsets.copy(), lay.names)
 
         if not lay.single:
@@ -669,6 +701,67 @@ class SPH(Physics):
         if cached is None or cached[0] is not cm or cached[1] != sizes or cached[2].db is not db:
             self._lay = cached = (cm, sizes, Layout(db, cm))
         return cached[2]
+
+    def _inputs(self, lay, state):
+        """The storage of the state's position, velocity, H, mass, density, pressure, sound
+        speed and Omega (None without grad-h) of the layout's one node list, or None if
+        some entry is missing or not a Field (the general path then says which)."""
+        cached = self._scratch.get("input keys")
+        if cached is None or cached[0] is not lay:
+            name = lay.lists[0].name
+            names = [HFN.position, HFN.velocity, HFN.H, HFN.mass, HFN.mass_density,
+                     HFN.pressure, HFN.sound_speed] + ([HFN.omega_gradh] if self.gradh else [])
+            cached = (lay, operator.itemgetter(*[k + KEY_SEPARATOR + name for k in names]))
+            self._scratch["input keys"] = cached
+        try:
+            fields = cached[1](state._storage)
+        except KeyError:
+            return None
+        data = field_data(fields, Field)
+        if data is None:
+            return None
+        return data if self.gradh else data + (None,)
+
+    def _outputs(self, nl):
+        """The derivative fields of node list ``nl`` the evaluation writes, in a fixed
+        order: the seven of every evaluation, then the summed density and the XSPH sums
+        where those options are on."""
+        cached = self._scratch.get("output fields")
+        key = (nl, self.density_update, self.xsph)
+        if cached is None or cached[0] != key:
+            names = [HFN.hydro_acceleration, HFN.delta_specific_thermal_energy,
+                     HFN.velocity_gradient, HFN.weighted_neighbor_sum,
+                     HFN.max_viscous_pressure, HFN.delta_mass_density, HFN.delta_position]
+            if self.density_update == "sum":
+                names.append(HFN.new_mass_density)
+            if self.xsph:
+                names += [HFN.xsph_weight_sum, HFN.xsph_delta_v]
+            cached = (key, tuple(self._fields[(k, nl.name)] for k in names))
+            self._scratch["output fields"] = cached
+        return cached[1]
+
+    def _hydro_pass(self, n_per_h):
+        """The prepared pair pass (``_sph.HydroPass``) of the current options, kept while
+        they stay the same."""
+        from ..._kernels import _sph
+
+        Q = self.Q
+        eta_crit = getattr(Q, "eta_crit_frac", 1.0) / n_per_h
+        eta_fold = getattr(Q, "eta_fold_frac", 0.2) / n_per_h
+        options = (self.kernel.dim, self.kernel.kind, self.kernel.norm, Q.Cl, Q.Cq, Q.epsilon2,
+                   Q.linear_in_expansion, Q.quadratic_in_expansion, Q.balsara, Q.limiter,
+                   eta_crit, eta_fold, self.epsilon_tensile, self.n_tensile,
+                   self._w_at(1.0 / n_per_h), self.xsph, self.compatible_energy)
+        hp = self._scratch.get("hydro pass")
+        if hp is None or type(hp) is not _sph.HydroPass or hp.options() != options:
+            hp = self._scratch["hydro pass"] = _sph.HydroPass(
+                dim=options[0], kind=options[1], norm=options[2], Cl=options[3],
+                Cq=options[4], eps2=options[5], linear_in_expansion=options[6],
+                quadratic_in_expansion=options[7], balsara=options[8], limiter=options[9],
+                eta_crit=eta_crit, eta_fold=eta_fold, eps_tensile=options[12],
+                n_tensile=options[13], WnPerh=options[14], xsph=options[15],
+                compatible=options[16])
+        return hp
 
     def _w_at(self, eta):
         """``kernel.w(eta)`` as a float, kept for the last ``eta`` (the tensile correction's
