@@ -173,3 +173,43 @@ def test_isotropic_lean_path_density_check(dim):
             assert np.all(out[name] == 0.0), name
         bad, _ = _call(kernel, p, n_positive=k)
         assert bad == -1
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_prepared_pass_gives_sph_pairs_results_and_the_reference(dim):
+    """HydroPass (options once, arrays bound once, run per evaluation) against the
+    42-argument entry point, bit for bit, and against the numpy reference; a second run
+    after the inputs change in place reads the new values through the same views."""
+    kernel = WendlandC4(dim) if dim > 1 else CubicSpline(1)
+    prob = _problem(dim, 60, 40 + dim)
+    x, v, H, m, rho, P, cs, om, lid, pi, pj = prob
+    n, D = x.shape
+    bad, direct = _call(kernel, prob)
+    hp = _sph.HydroPass(dim=D, kind=kernel.kind, norm=kernel.norm, Cl=1.0, Cq=1.5, eps2=0.01,
+                        linear_in_expansion=False, quadratic_in_expansion=False,
+                        balsara=False, limiter=False, eta_crit=0.5, eta_fold=0.1,
+                        eps_tensile=0.0, n_tensile=4.0, WnPerh=0.4, xsph=False,
+                        compatible=True)
+    out = {k: np.zeros_like(val) for k, val in direct.items()}
+    with pytest.raises(ValueError, match="bind"):
+        hp.run()
+    hp.bind(pi, pj, lid, x, v, H.reshape(n, D * D), m, rho, P, cs, om, out["DvDt"],
+            out["DepsDt"], out["DvDx"], out["wsum"], out["nneigh"], out["max_q"], Mc=out["M"],
+            rho_sum=out["rho_sum"])
+    hp.set_pacc(out["pacc"])
+    assert hp.run() == bad == -1
+    for k in OUTPUTS:
+        assert out[k].tobytes() == direct[k].tobytes(), k
+    _assert_close(out, _reference(kernel, prob))
+    v *= 0.5                                  # in place: the bound views see it
+    assert hp.run() == -1
+    _assert_close(out, _reference(kernel, prob))
+    # a feature that is on needs its arrays
+    xs = _sph.HydroPass(dim=D, kind=kernel.kind, norm=kernel.norm, Cl=1.0, Cq=1.5, eps2=0.01,
+                        linear_in_expansion=False, quadratic_in_expansion=False,
+                        balsara=False, limiter=False, eta_crit=0.5, eta_fold=0.1,
+                        eps_tensile=0.0, n_tensile=4.0, WnPerh=0.4, xsph=True,
+                        compatible=False)
+    with pytest.raises(ValueError, match="missing"):
+        xs.bind(pi, pj, lid, x, v, H.reshape(n, D * D), m, rho, P, cs, om, out["DvDt"],
+                out["DepsDt"], out["DvDx"], out["wsum"], out["nneigh"], out["max_q"])
