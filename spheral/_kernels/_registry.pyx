@@ -328,3 +328,15 @@ def claim_data(tuple fields):
         f._zero_pending = False
         out.append(f._data)
     return tuple(out)
+
+
+def policy_signature(Registry self, dict policies):
+    """What a State's update order depends on, as one hashable tuple: its registered keys
+    and, for every policy key, the policy object's identity and class (the caller keeps the
+    policies alive while it keeps the signature, so identities are not reused)."""
+    cdef list sig = []
+    cdef object name, d, key, p
+    for name, d in policies.items():
+        for key, p in (<dict>d).items():
+            sig.append((key, id(p), type(p)))
+    return (tuple(self._sorted), tuple(sig))

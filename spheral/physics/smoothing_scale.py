@@ -421,13 +421,15 @@ class SmoothingScale(Physics):
         return a[:ni]
 
     def register_state(self, db, state):
+        # one policy object for every step (the State is new each step; the policy and
+        # the update order it gets need not be)
+        policy = self.__dict__.get("_H_policy")
+        if policy is None or policy[0] != self.method:
+            made = (ReplaceState() if self.method == "ideal"
+                    else IncrementState() if self.method == "integrate" else None)
+            policy = self.__dict__["_H_policy"] = (self.method, made)
         for nl in db.fluid_node_lists:
-            if self.method == "ideal":
-                state.enroll(nl.H, ReplaceState())
-            elif self.method == "integrate":
-                state.enroll(nl.H, IncrementState())
-            else:
-                state.enroll(nl.H)
+            state.enroll(nl.H, policy[1])
 
     def register_derivatives(self, db, derivs):
         if self.method == "fixed":

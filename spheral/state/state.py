@@ -1,7 +1,7 @@
 """State: the registry of evolving fields and their update policies."""
 
 from .._kernels import _policy_ops as _ops
-from .._kernels._registry import enroll_fields
+from .._kernels._registry import enroll_fields, policy_signature
 from .._kernels._update import apply_compiled, apply_policies, resolve_order
 from ..errors import RegistryKeyError, UnknownDependencyError, ValidationError
 from ..field import Field
@@ -15,6 +15,11 @@ _WILDCARD_SUFFIX = KEY_SEPARATOR + WILDCARD
 
 # policy class -> its compiled op in State.update (0: its own methods); see compiled_kind
 _KINDS = {}
+
+# update orders by policy_signature (registered keys, policy identities): a few kept, the
+# policies alive with them
+_ORDERS = {}
+_ORDERS_KEPT = 8
 
 
 class State(StateBase):
@@ -147,11 +152,23 @@ class State(StateBase):
         self._time_advance_only = bool(value)
 
     def update_order(self):
-        """The (key, policy) pairs in the order :meth:`update` fires them."""
+        """The (key, policy) pairs in the order :meth:`update` fires them.
+
+        The order outlives the State: it is kept, with its dependency check, for the same
+        registered keys and policy objects, which packages that keep their policies
+        enrol again every step (the integrators build a new State each step).
+        """
         stamp = (self._policy_version, self.version)
         if self._order_cache is None or self._order_cache[0] != stamp:
-            self._check_dependencies()
-            self._order_cache = (stamp, resolve_order(self._policies, _WILDCARD_SUFFIX))
+            sig = policy_signature(self, self._policies)
+            order = _ORDERS.get(sig)
+            if order is None:
+                self._check_dependencies()
+                order = resolve_order(self._policies, _WILDCARD_SUFFIX)
+                if len(_ORDERS) >= _ORDERS_KEPT:
+                    _ORDERS.clear()
+                _ORDERS[sig] = order
+            self._order_cache = (stamp, order)
         return self._order_cache[1]
 
     def _check_dependencies(self):

@@ -219,3 +219,29 @@ def test_equation_of_state_ops(which, eos):
     with pytest.raises(sph.NonFiniteError, match=r"'target\|gas'.*\[4\]"):
         state.update(sph.StateDerivatives(), 0.1, 0.0, 0.1)
     np.testing.assert_array_equal(target.values, 3.0)
+
+
+def test_the_update_order_is_resolved_once_per_run(monkeypatch):
+    """The plan outlives State: the integrators build a new State every step, but with the
+    same keys and policy objects the dependency order is resolved (and checked) once."""
+    from spheral import scenes
+    from spheral.state import state as state_module
+
+    calls = []
+    real = state_module.resolve_order
+
+    def counting(*args):
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(state_module, "resolve_order", counting)
+    state_module._ORDERS.clear()
+    integ = scenes.load("sod", n=60).build().integrator
+    for _ in range(8):
+        integ.step(1e9)
+    assert len(calls) == 1
+    # a change of policy objects (another density update) resolves it again
+    hydro = next(p for p in integ.packages if type(p).__name__ == "SPH")
+    hydro.density_update = "sum"
+    integ.step(1e9)
+    assert len(calls) == 2

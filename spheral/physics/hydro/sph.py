@@ -214,6 +214,9 @@ class SPH(Physics):
             writes.append(HFN.omega_gradh)
         self.hook_writes = tuple(writes)
         self._fields = {}
+        self._policy_cache = {}
+        self._pressure_policy = PressurePolicy()
+        self._sound_speed_policy = SoundSpeedPolicy()
         self._pairs = PairAccelerations(kernel.dim)
         self._votes = None
         self._scratch = {}
@@ -298,27 +301,53 @@ class SPH(Physics):
         lists = db.fluid_node_lists
         eps_list = []
         for nl in lists:
+            rho_policy, x_policy, v_policy, eps_policy = self._policies_of(nl)
             state.enroll(nl.mass)
-            if self.density_update == "sum":
-                rho_policy = ReplaceBoundedState(nl.rho_min, nl.rho_max)
-            else:
-                rho_policy = IncrementBoundedState(nl.rho_min, nl.rho_max)
             state.enroll(nl.mass_density, rho_policy)
-            state.enroll(nl.position, IncrementState(depends_on=(HFN.specific_thermal_energy,)))
-            state.enroll(nl.velocity, IncrementState(
-                depends_on=(HFN.position, HFN.specific_thermal_energy), wildcard_derivs=True))
-            state.enroll(self.pressure(nl), PressurePolicy())
-            state.enroll(self.sound_speed(nl), SoundSpeedPolicy())
+            state.enroll(nl.position, x_policy)
+            state.enroll(nl.velocity, v_policy)
+            state.enroll(self.pressure(nl), self._pressure_policy)
+            state.enroll(self.sound_speed(nl), self._sound_speed_policy)
             state.enroll(self.omega(nl))
             if self.compatible_energy:
                 eps_list.append(nl.specific_thermal_energy)
             else:
-                # with conductivity the increment sums both energy rates
-                state.enroll(nl.specific_thermal_energy,
-                             IncrementState(wildcard_derivs=self.conductivity > 0.0))
+                state.enroll(nl.specific_thermal_energy, eps_policy)
         if eps_list:
-            state.enroll(FieldList(eps_list), SpecificThermalEnergyPolicy(
-                refresh_ghosts=lambda fields: refresh_ghosts(db, self.boundaries, fields)))
+            state.enroll(FieldList(eps_list), self._energy_policy(db))
+
+    def _policies_of(self, nl):
+        """The update policies of ``nl``'s density, position, velocity and (without
+        compatible energy) energy, kept from step to step while the options and the node
+        list's density bounds stay the same: the State is new every step, the policies
+        and their update order need not be."""
+        key = (self.density_update, nl.rho_min, nl.rho_max, self.conductivity > 0.0,
+               self.compatible_energy)
+        cached = self._policy_cache.get(nl.name)
+        if cached is None or cached[0] != key or cached[1] is not nl:
+            if self.density_update == "sum":
+                rho_policy = ReplaceBoundedState(nl.rho_min, nl.rho_max)
+            else:
+                rho_policy = IncrementBoundedState(nl.rho_min, nl.rho_max)
+            policies = (
+                rho_policy,
+                IncrementState(depends_on=(HFN.specific_thermal_energy,)),
+                IncrementState(depends_on=(HFN.position, HFN.specific_thermal_energy),
+                               wildcard_derivs=True),
+                # with conductivity the increment sums both energy rates
+                None if self.compatible_energy
+                else IncrementState(wildcard_derivs=self.conductivity > 0.0))
+            cached = self._policy_cache[nl.name] = (key, nl, policies)
+        return cached[2]
+
+    def _energy_policy(self, db):
+        """The compatible-energy policy of ``db`` (kept, as :meth:`_policies_of`)."""
+        cached = self._policy_cache.get("|compatible energy")
+        if cached is None or cached[0] is not db:
+            policy = SpecificThermalEnergyPolicy(
+                refresh_ghosts=lambda fields: refresh_ghosts(db, self.boundaries, fields))
+            cached = self._policy_cache["|compatible energy"] = (db, policy)
+        return cached[1]
 
     def register_derivatives(self, db, derivs):
         for nl in db.fluid_node_lists:
