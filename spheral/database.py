@@ -41,16 +41,26 @@ class DataBase:
                 f"{ {nl.name: nl.dim for nl in node_lists} }"
             )
         self._node_lists = node_lists
+        self._lists = self._fluid = None     # tuples of the above, made when asked
         self.connectivity_map = None
         self.connectivity_options = None
 
     @property
     def node_lists(self):
-        return tuple(self._node_lists)
+        lists = self._lists
+        if lists is None or len(lists) != len(self._node_lists):
+            lists = self._lists = tuple(self._node_lists)
+            self._fluid = None
+        return lists
 
     @property
     def fluid_node_lists(self):
-        return tuple(nl for nl in self._node_lists if isinstance(nl, FluidNodeList))
+        fluid = self._fluid
+        if fluid is None or self._lists is None or len(self._lists) != len(self._node_lists):
+            self.node_lists
+            fluid = self._fluid = tuple(nl for nl in self._node_lists
+                                        if isinstance(nl, FluidNodeList))
+        return fluid
 
     @property
     def dim(self):
@@ -68,6 +78,7 @@ class DataBase:
     def append_node_list(self, nl):
         DataBase(self._node_lists + [nl])  # validates
         self._node_lists.append(nl)
+        self._lists = self._fluid = None
         self.connectivity_map = None
 
     def node_list(self, name):

@@ -346,6 +346,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
 
     def _package_list_changed(self):
         self._snapshots = {}
+        self._writes_cache = None
         self._hooks_change_state = any(
             _overrides(p, h) for p in self._packages for h in _STATE_CHANGING_HOOKS)
         # the packages with an apply_ghost_boundaries hook of their own
@@ -356,7 +357,13 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         """Field names the packages' state-changing hooks may have written since the
         beginning of the step, or None if some package does not say (see
         :attr:`Physics.hook_writes`)."""
-        return _hook_writes(self._packages, state.field_names())
+        keys = tuple(state.sorted_keys())
+        cached = self._writes_cache
+        if cached is None or cached[0] != keys:
+            # the same for the same registered keys while the package list stays
+            cached = self._writes_cache = (keys, _hook_writes(self._packages,
+                                                              state.field_names()))
+        return cached[1]
 
     def _run_contract_check(self, package):
         if self.check_contracts:

@@ -52,6 +52,8 @@ import math
 
 import numpy as np
 
+from .._kernels import _smoothing, _sph
+
 from ..errors import PhysicsError, ValidationError
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
@@ -293,7 +295,6 @@ def zeroth_moment(db, kernel, cm=None, out=None, layout=None):
     (its inverse for node j) across lists, Spheral's weighting. One compiled pair pass
     (``spheral._kernels._sph.zeroth_moment_sum``).
     """
-    from .._kernels import _sph
     from .hydro._layout import Layout
 
     cm = db.connectivity_map if cm is None else cm
@@ -339,8 +340,6 @@ def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
                measure_change=True):
     """Run the compiled smoothing-scale node pass over one node list; returns max h change
     (0 unless ``measure_change``)."""
-    from .._kernels import _smoothing
-
     if moment is None:
         tn = ts = slope = moment = _no_rows((0,))
         index, j0, shift = _NO_INDEX, 0, 0

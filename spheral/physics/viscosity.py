@@ -25,6 +25,8 @@ The Balsara (1995) switch sets :math:`f = (f_i + f_j)/2` with
 
 import numpy as np
 
+from .._kernels import _policy_ops, _sph
+
 from ..errors import PhysicsError, ValidationError
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
@@ -149,7 +151,6 @@ class ArtificialViscosity(Physics):
             finite (naming the node list and node); the viscosity's field is then left as
             it was.
         """
-        from .._kernels import _policy_ops, _sph
         from .hydro._layout import Layout
 
         if not self.needs_gradient:

@@ -126,6 +126,11 @@ class StateBase(Registry):
             f"StateBase.enroll takes a Field, a FieldList or a string key, got {type(obj).__name__}"
         )
 
+    def _enroll_all(self, fields):
+        """Enrol every Field of the sequence ``fields`` (no checks: the caller's own
+        Fields); return their keys."""
+        return enroll_fields(self, fields, self._node_lists)
+
     def remove(self, key):
         """Remove the entry ``key``."""
         self._require(key)

@@ -20,6 +20,8 @@ _KINDS = {}
 # policies alive with them
 _ORDERS = {}
 _ORDERS_KEPT = 8
+# id(order) -> (order, its overwritten_keys)
+_OVERWRITTEN = {}
 
 
 class State(StateBase):
@@ -221,10 +223,19 @@ class State(StateBase):
         """Keys of the Fields whose policy :meth:`update` overwrites every internal value
         without reading it (``policy.overwrites``); the next :meth:`update` (not as
         increment) sets them whatever they hold before."""
+        order = self.update_order()
+        cached = _OVERWRITTEN.get(id(order))
+        if cached is not None and cached[0] is order:
+            return cached[1]
         keys = set()
-        for key, policy in self.update_order():
+        for key, policy in order:
             if getattr(policy, "overwrites", False) is True:
                 keys.update(self.key(f) for f in self._targets(key))
+        keys = frozenset(keys)
+        # the order is kept for these keys and policies (update_order), and so is this
+        if len(_OVERWRITTEN) >= _ORDERS_KEPT:
+            _OVERWRITTEN.clear()
+        _OVERWRITTEN[id(order)] = (order, keys)
         return keys
 
     # helpers used around policies that do not check their own output

@@ -42,6 +42,7 @@ from ..base import Physics
 from ..smoothing_scale import H_METHODS, SmoothingScale
 from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
 from ...boundaries._plan import refresh_ghosts
+from ..._kernels import _ghost_pairs, _sph
 from ..._kernels._registry import claim_data, field_data
 from ..._kernels._registry import same_objects as _same_objects
 from ._layout import Layout
@@ -232,7 +233,10 @@ class SPH(Physics):
         if f is None or f.node_list is not nl:
             f = Field(name, nl, shape, fill)
             self._fields[key] = f
-            self._scratch.pop("output fields", None)   # holds the fields it replaces
+            # the kept field tuples hold the fields it replaces
+            for k in [k for k in self._scratch if k == "output fields"
+                      or k.startswith("derivative fields ")]:
+                del self._scratch[k]
         return f
 
     def _derivative_field(self, name, nl, shape):
@@ -243,6 +247,17 @@ class SPH(Physics):
         f = self._field(name, nl, shape)
         f.zero_on_demand = True
         return f
+
+    def _derivative_fields(self, nl):
+        """The derivative fields of ``nl`` (:meth:`_derivative_specs`), kept while the
+        options that choose them stay the same."""
+        key = (nl, self.density_update, self.xsph, self.conductivity > 0.0)
+        cached = self._scratch.get("derivative fields " + nl.name)
+        if cached is None or cached[0] != key:
+            fields = tuple(self._derivative_field(name, nl, shape)
+                           for name, shape in self._derivative_specs(nl))
+            cached = self._scratch["derivative fields " + nl.name] = (key, fields)
+        return cached[1]
 
     def _derivative_specs(self, nl):
         d = nl.dim
@@ -351,8 +366,7 @@ class SPH(Physics):
 
     def register_derivatives(self, db, derivs):
         for nl in db.fluid_node_lists:
-            for name, shape in self._derivative_specs(nl):
-                derivs.enroll(self._derivative_field(name, nl, shape))
+            derivs._enroll_all(self._derivative_fields(nl))
         if self.compatible_energy:
             derivs.enroll(HFN.pair_accelerations, self._pairs)
 
@@ -417,8 +431,6 @@ class SPH(Physics):
         Uses ``cm`` (default ``db.connectivity_map``) at the current positions and H;
         internal nodes only (ghost values are refreshed by the boundaries).
         """
-        from ..._kernels import _sph
-
         cm = db.connectivity_map if cm is None else cm
         lay = self._layout(db, cm)
         pi, pj = lay.pairs()
@@ -464,8 +476,6 @@ class SPH(Physics):
             self._eos_of(nl)
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
-        from ..._kernels import _sph
-
         cm = db.connectivity_map if db.connectivity_map is not None else state.connectivity_map
         lay = self._layout(db, cm)
         pi, pj = lay.pairs()
@@ -640,8 +650,6 @@ class SPH(Physics):
         base, cand = cached[2:]
         if cand is None:
             return base
-        from ..._kernels import _ghost_pairs
-
         flags = np.empty_like(base)
         _ghost_pairs.ghost_pair_flags(base, *cand, np.ascontiguousarray(lay.gather(HFN.position)),
                                       flags)
@@ -655,8 +663,6 @@ class SPH(Physics):
         the pair list, or None. The matching is one compiled pass over the pairs and the
         ghosts (``spheral._kernels._ghost_pairs.image_pairs``).
         """
-        from ..._kernels import _ghost_pairs
-
         flags = np.empty(pi.shape[0], dtype=np.int8)
         cand = _ghost_pairs.image_pairs(pi, pj, *self._ghost_sets(lay), flags)
         flags.setflags(write=False)
@@ -772,8 +778,6 @@ class SPH(Physics):
     def _hydro_pass(self, n_per_h):
         """The prepared pair pass (``_sph.HydroPass``) of the current options, kept while
         they stay the same."""
-        from ..._kernels import _sph
-
         Q = self.Q
         eta_crit = getattr(Q, "eta_crit_frac", 1.0) / n_per_h
         eta_fold = getattr(Q, "eta_fold_frac", 0.2) / n_per_h
