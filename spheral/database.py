@@ -41,26 +41,22 @@ class DataBase:
                 f"{ {nl.name: nl.dim for nl in node_lists} }"
             )
         self._node_lists = node_lists
-        self._lists = self._fluid = None     # tuples of the above, made when asked
+        self._set_lists()
         self.connectivity_map = None
         self.connectivity_options = None
 
+    def _set_lists(self):
+        # the tuples the properties hand out, made when the node lists change
+        self._lists = tuple(self._node_lists)
+        self._fluid = tuple(nl for nl in self._lists if isinstance(nl, FluidNodeList))
+
     @property
     def node_lists(self):
-        lists = self._lists
-        if lists is None or len(lists) != len(self._node_lists):
-            lists = self._lists = tuple(self._node_lists)
-            self._fluid = None
-        return lists
+        return self._lists
 
     @property
     def fluid_node_lists(self):
-        fluid = self._fluid
-        if fluid is None or self._lists is None or len(self._lists) != len(self._node_lists):
-            self.node_lists
-            fluid = self._fluid = tuple(nl for nl in self._node_lists
-                                        if isinstance(nl, FluidNodeList))
-        return fluid
+        return self._fluid
 
     @property
     def dim(self):
@@ -78,7 +74,7 @@ class DataBase:
     def append_node_list(self, nl):
         DataBase(self._node_lists + [nl])  # validates
         self._node_lists.append(nl)
-        self._lists = self._fluid = None
+        self._set_lists()
         self.connectivity_map = None
 
     def node_list(self, name):

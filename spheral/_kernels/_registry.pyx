@@ -102,6 +102,29 @@ cdef bint _copy_buffer(object dst, object src) except -1:
     return ok
 
 
+cdef bint _copy_tail(object dst, object src, Py_ssize_t rows) except -1:
+    # dst[rows:] = src[rows:] for two C-contiguous buffers of equal size and shape[0]
+    cdef Py_buffer bd, bs
+    cdef bint ok = False
+    cdef Py_ssize_t n = dst.shape[0], start
+    if n == 0 or rows > n:
+        return rows == n
+    PyObject_GetBuffer(dst, &bd, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE)
+    try:
+        PyObject_GetBuffer(src, &bs, PyBUF_C_CONTIGUOUS)
+        try:
+            if bd.len == bs.len:
+                start = (bd.len // n) * rows
+                if bd.buf != bs.buf and bd.len > start:
+                    memcpy(<char*>bd.buf + start, <char*>bs.buf + start, bd.len - start)
+                ok = True
+        finally:
+            PyBuffer_Release(&bs)
+    finally:
+        PyBuffer_Release(&bd)
+    return ok
+
+
 cdef bint _refill_field(object mine, object src, object field_type) except -1:
     # StateBase._refill for Fields: same node list, value shape and rows
     if type(src) is not field_type or src._node_list is not mine._node_list \
@@ -175,7 +198,12 @@ def assign_entries(Registry self, dict theirs, object ghosts_only, object field_
             left.append(key)
             continue
         if key in ghosts_only and not mine._zero_pending:
-            left.append(key)
+            # the internal rows are about to be overwritten: the ghost rows only
+            if src._zero_pending:
+                src._zeroed()
+            if src._data.shape != mine._data.shape or not _copy_tail(
+                    mine._data, src._data, mine._node_list._n_internal):
+                left.append(key)
             continue
         if src._zero_pending:
             src._zeroed()
@@ -282,7 +310,7 @@ def load_internal(Registry self, dict saved, object field_type):
         if isinstance(v, field_type) or isinstance(v, _np.ndarray):
             dst = _internal(v, field_type)
             old = saved.get(key)
-            if old is None or _np.shape(old) != dst.shape:
+            if type(old) is not _np.ndarray or old.shape != dst.shape:
                 return None
             pairs.append((dst, old))
         elif isinstance(v, _numbers.Number) and key in saved:

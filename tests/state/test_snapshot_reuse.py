@@ -144,3 +144,22 @@ def test_whole_state_copies_take_a_constant_number_of_calls(op):
             assert all(np.all(f.values == k) for k, f in enumerate(fields))
         counts.append(calls)
     assert counts[0] == counts[1], counts
+
+
+def test_assign_ghosts_only_copies_the_ghost_rows_of_those_keys():
+    """assign(other, ghosts_only=keys): the named Fields get the source's ghost rows and keep
+    their internal rows; every other Field gets everything; a pending zero is copied whole."""
+    a, s = _state()
+    snap = s.copy().copy_state()
+    a.position.all_values[...] = -7.0
+    a.mass_density.all_values[...] = -7.0
+    s.assign(snap, ghosts_only={"position|a"})
+    x, rho = a.position.all_values, a.mass_density.all_values
+    np.testing.assert_array_equal(x[: a.n_internal], -7.0)           # kept
+    np.testing.assert_array_equal(x[a.n_internal:], np.arange(10.0).reshape(5, 2)[4:])
+    np.testing.assert_array_equal(rho, 2.0)                            # not named: all rows
+    a.position.zero_on_demand = True
+    a.position.zero()
+    s.assign(snap, ghosts_only={"position|a"})
+    assert not a.position.zero_pending
+    np.testing.assert_array_equal(a.position.all_values, np.arange(10.0).reshape(5, 2))

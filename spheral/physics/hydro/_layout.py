@@ -53,9 +53,16 @@ class Layout:
         self.list_id = _list_ids(sizes)          # read-only
         self.all_fluid = all(isinstance(nl, FluidNodeList) for nl in db.node_lists)
         self.dim = db.dim
+        self._pairs = None           # pairs(), made once for this map
 
     def pairs(self):
-        """``(i, j)`` int64 C-contiguous flat indices of the fluid-fluid pairs."""
+        """``(i, j)`` int64 C-contiguous flat indices of the fluid-fluid pairs (made once
+        per layout; not to be written)."""
+        if self._pairs is None:
+            self._pairs = self._make_pairs()
+        return self._pairs
+
+    def _make_pairs(self):
         cm = self.cm
         if cm is None:
             raise PhysicsError("the hydro package needs db.connectivity_map; build it with "
