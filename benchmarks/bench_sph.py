@@ -15,7 +15,8 @@ reports, on that pair list:
   pairs (r_ij, W and grad W for both nodes, equal and opposite accumulation): what the
   machine gives a minimal pair loop at the same moment;
 * ``density``: the density / grad-h pair pass, ``_sph.density_sum``;
-* ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs``;
+* ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs`` (in a step, the prepared
+  ``_sph.HydroPass`` the SPH package runs through ``_sph.run_hydro_pass``);
 * the density and hydro passes run their AVX2 builds where the processor has AVX2; the
   baseline builds' rates are printed beside them then;
 * ``evaluation``: one full derivative evaluation of the integrator (the packages'
@@ -161,6 +162,7 @@ def phase_timers():
         setattr(owner, name, timed)
 
     for name, label in (("density_sum", "density"), ("sph_pairs", "hydro"),
+                        ("run_hydro_pass", "hydro"),
                         ("compatible_energy", "energy"), ("finish_nodes", "nodes"),
                         ("density_nodes", "nodes"), ("zeroth_moment_sum", "moment")):
         if hasattr(_sph, name):

@@ -68,13 +68,13 @@ from spheral._kernels._sph_conduction import conduction
 from spheral._kernels._sph_nodes import compatible_energy, finish_nodes
 
 __all__ = ["density_sum", "density_nodes", "zeroth_moment_sum", "kernel_values", "sph_pairs",
-           "HydroPass",
+           "HydroPass", "run_hydro_pass",
            "finish_nodes", "compatible_energy", "velocity_gradient", "conduction", "select_simd"]
 
 # the passes that have an AVX2 build: module -> the names this module takes from it
 _BUILDS = {"_sph_density": ("density_sum", "density_nodes", "zeroth_moment_sum",
                             "kernel_values"),
-           "_sph_hydro": ("sph_pairs", "HydroPass")}
+           "_sph_hydro": ("sph_pairs", "HydroPass", "run_hydro_pass")}
 
 
 def select_simd(avx2=True):

@@ -1176,6 +1176,11 @@ cdef class HydroPass:
                           self.xsph_dv, self.xsph_w, self.pacc, n_positive)
 
 
+def run_hydro_pass(HydroPass p, Py_ssize_t n_positive=0):
+    """``p.run(n_positive)``: the entry point packages call (one name to time or trace)."""
+    return p.run(n_positive)
+
+
 cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double* prep,
                    _Hydro* A, Py_ssize_t n_positive, Py_ssize_t* bad) noexcept nogil:
     """The general loop (any dimension, geometry and feature set), after its node pass;

@@ -567,7 +567,7 @@ class SPH(Physics):
         if Q.balsara:
             hp.set_fshear(Q.shear_factors(gradQ, H, cs, D))
         hp.set_pacc(pacc)
-        bad = hp.run(n_positive)
+        bad = _sph.run_hydro_pass(hp, n_positive)
         if bad >= 0:
             names = [nl.name for nl in lists
                      if np.any(~(state[HFN.mass_density + KEY_SEPARATOR + nl.name].values > 0.0))]
