@@ -29,6 +29,7 @@
 # than the plan supports) is returned to the caller, which runs the Python path for it.
 
 from cpython.buffer cimport PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE, PyBuffer_Release, PyObject_GetBuffer
+from libc.string cimport memset
 
 cdef enum:
     OP_COPY = 0
@@ -247,5 +248,19 @@ def resize_ghost_rows(list refs, Py_ssize_t n_total):
             continue
         f._data = buf[:n_total]
         if n_total > n_old:
-            f._data[n_old:] = 0.0
+            _zero_rows(buf, n_old, n_total)
     return left
+
+
+cdef int _zero_rows(object buf, Py_ssize_t lo, Py_ssize_t hi) except -1:
+    # buf[lo:hi] = 0.0 for a C-contiguous float64 buffer (memset: +0.0 in every entry)
+    cdef Py_buffer view
+    cdef Py_ssize_t rows = buf.shape[0], row_bytes
+    PyObject_GetBuffer(buf, &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE)
+    try:
+        if rows > 0:
+            row_bytes = view.len // rows
+            memset(<char*>view.buf + lo * row_bytes, 0, (hi - lo) * row_bytes)
+    finally:
+        PyBuffer_Release(&view)
+    return 0
