@@ -2,9 +2,12 @@
 
 Everything here works in a serial Python without mpi4py: ``size`` is 1, ``rank`` is 0 and
 the reductions return their argument. mpi4py is imported lazily, on the first use of
-:data:`comm`, :data:`rank`, :data:`size` or a reduction, and never when the environment
-variable ``SPHERAL_NO_MPI`` is set (to any non-empty value other than ``"0"``), so that
-``import spheral`` does not initialise MPI.
+:data:`comm`, :data:`rank`, :data:`size` or a reduction, and only in a process an MPI
+launcher started (``mpiexec``/``mpirun`` of MPICH or Open MPI, ``srun``, Cray's PALS: it
+finds their environment variables, :data:`LAUNCHER_ENV`), so that neither ``import
+spheral`` nor a serial run pays for initialising MPI (about 0.1 s). ``SPHERAL_MPI=1``
+initialises it in any process (a one-rank MPI run without a launcher); ``SPHERAL_NO_MPI``
+(any non-empty value other than ``"0"``) never, and wins over ``SPHERAL_MPI``.
 
 Attributes
 ----------
@@ -33,6 +36,8 @@ from .errors import ParallelError
 
 __all__ = [
     "NO_MPI_ENV",
+    "MPI_ENV",
+    "LAUNCHER_ENV",
     "SerialComm",
     "comm",
     "rank",
@@ -45,6 +50,13 @@ __all__ = [
 ]
 
 NO_MPI_ENV = "SPHERAL_NO_MPI"
+MPI_ENV = "SPHERAL_MPI"
+
+#: Environment variables one of which every MPI launcher sets in the processes it starts
+#: (MPICH's Hydra: PMI_RANK, PMI_SIZE; Open MPI: OMPI_COMM_WORLD_SIZE; PMIx: PMIX_RANK;
+#: MVAPICH: MV2_COMM_WORLD_SIZE; Cray PALS: PALS_RANKID; Slurm's PMI: PMI_SIZE too)
+LAUNCHER_ENV = ("PMI_RANK", "PMI_SIZE", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE",
+                "MV2_COMM_WORLD_SIZE", "PALS_RANKID", "MPI_LOCALNRANKS")
 
 _lock = threading.Lock()
 _backend = None  # (comm, MPI module or None), resolved once
@@ -87,9 +99,14 @@ class SerialComm:
         return "SerialComm(rank=0, size=1)"
 
 
+def _flag(name):
+    return os.environ.get(name, "").strip() not in ("", "0")
+
+
 def _disabled():
-    value = os.environ.get(NO_MPI_ENV, "").strip()
-    return value not in ("", "0")
+    if _flag(NO_MPI_ENV):
+        return True
+    return not (_flag(MPI_ENV) or any(os.environ.get(k) for k in LAUNCHER_ENV))
 
 
 def _resolve():

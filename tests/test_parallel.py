@@ -21,7 +21,11 @@ MPIEXEC = shutil.which("mpiexec") or (
 def run_python(code, env_extra=None, timeout=120):
     env = dict(os.environ)
     env.pop(parallel.NO_MPI_ENV, None)
-    env.update(env_extra or {})
+    for k, v in (env_extra or {}).items():
+        if v is None:
+            env.pop(k, None)          # None: not set at all
+        else:
+            env[k] = v
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env,
                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
@@ -36,6 +40,22 @@ def test_import_does_not_initialise_mpi():
         print('mpi4py' in sys.modules)
     """)
     assert out == "False"
+
+
+def test_a_process_no_launcher_started_runs_without_mpi():
+    """Serial runs do not pay for MPI: without a launcher's environment mpi4py is not
+    imported; SPHERAL_MPI=1 asks for it (a one-rank MPI run), SPHERAL_NO_MPI wins."""
+    code = """
+        import sys
+        from spheral import parallel
+        print(parallel.size, parallel.mpi_enabled(), 'mpi4py' in sys.modules)
+    """
+    clean = {k: None for k in parallel.LAUNCHER_ENV}
+    assert run_python(code, clean) == "1 False False"
+    pytest.importorskip("mpi4py")
+    assert run_python(code, {**clean, parallel.MPI_ENV: "1"}) == "1 True True"
+    assert run_python(code, {**clean, parallel.MPI_ENV: "1", parallel.NO_MPI_ENV: "1"}) == \
+        "1 False False"
 
 
 def test_no_mpi_switch_gives_a_serial_communicator_without_mpi4py():
