@@ -126,6 +126,12 @@ class EquationOfState(ABC):
         outside it (:class:`~spheral.errors.InitialStateError`)."""
         return (-np.inf, np.inf)
 
+    def specific_thermal_energy_floor(self):
+        """A floor the integrators raise every lower specific thermal energy to after an
+        update (counted in ``stats["domain_clamps"]``), or None (the default): values
+        below the domain by more than round-off then fail the try instead."""
+        return None
+
     @abstractmethod
     def pressure(self, rho, eps, out=None):
         """Pressure :math:`P(\\rho, \\varepsilon)`, limited to [min_pressure, max_pressure]."""
@@ -205,12 +211,17 @@ class GammaLawGas(EquationOfState):
         Pressure limits (defaults -inf, inf): :meth:`pressure` clamps to them.
     k_boltzmann, proton_mass : float, optional
         Constants for :meth:`temperature` (defaults: CGS, see module notes).
+    eps_floor : float, optional
+        A floor (>= 0) for the specific thermal energy: after every update the integrators
+        raise lower values to it and count them (``stats["domain_clamps"]``). Off (None)
+        by default: a value below 0 by more than round-off then fails the try
+        (``Integrator.domain_tolerance``).
 
     Raises
     ------
     ValidationError
-        If ``gamma <= 1``, ``mu <= 0``, a constant is not positive, or
-        ``min_pressure > max_pressure``.
+        If ``gamma <= 1``, ``mu <= 0``, a constant is not positive,
+        ``min_pressure > max_pressure`` or ``eps_floor < 0``.
 
     Notes
     -----
@@ -235,9 +246,13 @@ class GammaLawGas(EquationOfState):
     """
 
     def __init__(self, gamma, mu=1.0, min_pressure=-np.inf, max_pressure=np.inf,
-                 k_boltzmann=K_BOLTZMANN_CGS, proton_mass=PROTON_MASS_CGS):
+                 k_boltzmann=K_BOLTZMANN_CGS, proton_mass=PROTON_MASS_CGS, eps_floor=None):
         owner = "GammaLawGas"
         self.gamma = _number(owner, "gamma", gamma, gt=1.0)
+        self.eps_floor = (None if eps_floor is None
+                          else _number(owner, "eps_floor", eps_floor, allow_inf=False))
+        if self.eps_floor is not None and self.eps_floor < 0.0:
+            raise ValidationError(f"{owner}: eps_floor must be >= 0, got {eps_floor!r}")
         self.mu = _number(owner, "mu", mu, positive=True)
         self.k_boltzmann = _number(owner, "k_boltzmann", k_boltzmann, positive=True)
         self.proton_mass = _number(owner, "proton_mass", proton_mass, positive=True)
@@ -246,6 +261,11 @@ class GammaLawGas(EquationOfState):
     def specific_thermal_energy_domain(self):
         """``(0, inf)``: a gamma-law gas has no negative thermal energy."""
         return (0.0, np.inf)
+
+    def specific_thermal_energy_floor(self):
+        """``eps_floor`` (off, None, by default): see
+        :meth:`EquationOfState.specific_thermal_energy_floor`."""
+        return self.eps_floor
 
     def __repr__(self):
         return f"GammaLawGas(gamma={self.gamma!r}, mu={self.mu!r})"

@@ -19,6 +19,7 @@ __all__ = [
     "CircularDependencyError",
     "UnknownDependencyError",
     "NonFiniteError",
+    "DomainError",
     "PhysicsError",
     "ContractError",
     "IntegratorError",
@@ -85,6 +86,12 @@ class UnknownDependencyError(PolicyError):
 
 class NonFiniteError(SpheralError, FloatingPointError):
     """An update produced NaN or infinity; names the field, node list and first bad nodes."""
+
+
+class DomainError(SpheralError, FloatingPointError):
+    """An update left the equation of state's domain (negative thermal energy of a gamma-law
+    gas, non-positive density) by more than round-off; names the field, node list and first
+    bad nodes. Integrators treat it as a failed try, like :class:`NonFiniteError`."""
 
 
 class PhysicsError(SpheralError):

@@ -200,3 +200,37 @@ def max_replace(double[::1] f, const double[::1] new):
                 # fmax(f, new) for a finite new: a NaN f is replaced too
                 f[i] = new[i] if (new[i] > f[i] or f[i] != f[i]) else f[i]
     return bad
+
+
+def clamp_to_domain(double[::1] v, double lo, double hi, double tol):
+    """Hold ``v`` to ``[lo, hi]`` within round-off: values outside by at most ``tol`` times
+    the scale of ``v`` (its largest magnitude) are set to the edge; if any is outside by
+    more, nothing is written.
+
+    Returns
+    -------
+    (int, int)
+        How many values were set to an edge, and the index of the first value outside by
+        more than the tolerance (-1 if none).
+    """
+    cdef Py_ssize_t n = v.shape[0], i, clamped = 0, bad = -1
+    cdef double scale = 0.0, a, slack
+    with nogil:
+        for i in range(n):
+            a = v[i] if v[i] >= 0.0 else -v[i]
+            if a > scale:
+                scale = a
+        slack = tol * scale
+        for i in range(n):
+            if v[i] < lo - slack or v[i] > hi + slack:
+                bad = i
+                break
+            if v[i] < lo or v[i] > hi:
+                clamped += 1
+        if bad < 0 and clamped:
+            for i in range(n):
+                if v[i] < lo:
+                    v[i] = lo
+                elif v[i] > hi:
+                    v[i] = hi
+    return clamped, bad

@@ -60,6 +60,11 @@ class GhostsAndConnectivity:
         self.require_intersection_connectivity = ri
         self.require_connectivity = rc or rg or ro or ri
         self._boundaries = tuple(self.unique_boundary_conditions())
+        # whether some equation of state has a floor for the thermal energy (_check_domain)
+        self._eos_floors = any(
+            getattr(getattr(nl, "eos", None), "specific_thermal_energy_floor", None)
+            is not None and nl.eos.specific_thermal_energy_floor() is not None
+            for nl in self.db.fluid_node_lists)
 
     def _connectivity_options(self):
         return (self.require_ghost_connectivity, self.require_overlap_connectivity,

@@ -9,9 +9,29 @@ it is running (for error messages) and adds its wall time to ``stats["phase_seco
 
 import time
 
+import numpy as np
+
+from .._kernels import _policy_ops as _ops
+from ..errors import DomainError
+from ..field import Field
+from ..field_names import KEY_SEPARATOR
+from ..field_names import HydroFieldNames as HFN
+
 __all__ = ["PackageHooks"]
 
 _perf = time.perf_counter
+_RHO = HFN.mass_density + KEY_SEPARATOR
+_EPS = HFN.specific_thermal_energy + KEY_SEPARATOR
+_TINY = 5e-324      # the smallest positive double: rho < it means rho <= 0
+
+
+def _domain_error(field, nl, lo, hi, wanted):
+    v = field.values
+    bad = np.flatnonzero(~((v >= lo) & (v <= hi)))
+    raise DomainError(
+        f"the update left {field.name!r} of node list {nl.name!r} outside the equation of "
+        f"state's domain ({field.name} {wanted}) at {bad.size} node(s), first indices "
+        f"{bad[:8].tolist()}, values {v[bad[:4]].tolist()}")
 
 
 class PackageHooks:
@@ -81,9 +101,60 @@ class PackageHooks:
         t0 = _perf()
         self._where = ("State.update", None)
         state.update(derivs, multiplier, t, dt, dependent_only=dependent_only)
+        if self.domain_tolerance is not None or self._eos_floors:
+            self._check_domain(state)
         self._where = None
         self.stats["state_updates"] += 1
         self.stats["phase_seconds"]["update"] += _perf() - t0
+
+    def _check_domain(self, state):
+        """Hold the density and thermal energy of every fluid node list to the equation of
+        state's domain after an update.
+
+        A value outside by at most ``domain_tolerance`` times the field's scale (its
+        largest magnitude on that node list) is round-off: it is set to the domain's edge
+        and counted in ``stats["domain_clamps"]``. Further outside, the update is a failed
+        try (:class:`~spheral.errors.DomainError`, naming field, node list and nodes),
+        retried with a smaller dt like a non-finite value. An EOS with a floor
+        (``specific_thermal_energy_floor()``, e.g. ``GammaLawGas(eps_floor=...)``) has
+        every value below it raised to it instead, counted the same way. Runs when
+        ``domain_tolerance`` is a number (off by default).
+        """
+        tol = self.domain_tolerance
+        storage = state._storage
+        for nl in self.db.fluid_node_lists:
+            eos = nl.eos
+            if eos is None:
+                continue
+            rho = storage.get(_RHO + nl.name)
+            if tol is not None and isinstance(rho, Field) and rho.values.size:
+                _, bad = _ops.clamp_to_domain(rho.values, _TINY, np.inf, 0.0)
+                if bad >= 0:
+                    _domain_error(rho, nl, _TINY, np.inf, "> 0")
+            eps = storage.get(_EPS + nl.name)
+            if not (isinstance(eps, Field) and eps.values.size):
+                continue
+            domain = getattr(eos, "specific_thermal_energy_domain", None)
+            lo, hi = domain() if domain is not None else (-np.inf, np.inf)
+            floor = getattr(eos, "specific_thermal_energy_floor", None)
+            floor = floor() if floor is not None else None
+            v = eps.values
+            if floor is not None:
+                below = v < floor
+                n_below = int(np.count_nonzero(below))
+                if n_below:
+                    v[below] = floor
+                    self.stats["domain_clamps"] += n_below
+                lo = max(lo, floor)
+            if lo == -np.inf and hi == np.inf:
+                continue
+            if tol is None:
+                continue            # only the floor (no domain check)
+            clamped, bad = _ops.clamp_to_domain(v, lo, hi, tol)
+            if bad >= 0:
+                _domain_error(eps, nl, lo, hi,
+                              f"in [{lo!r}, {hi!r}] within {tol!r} of its largest magnitude")
+            self.stats["domain_clamps"] += clamped
 
     def post_state_update(self, t, dt, state, derivs):
         """Call every package's ``post_state_update``; refresh ghosts if any asks.

@@ -12,6 +12,8 @@ COUNTERS = (
     "snapshots",                # owned State/StateDerivatives copies taken (copy_state)
     "neighbor_updates",         # rebuilds of the connectivity map
     "ghost_updates",            # ghost creations (set_ghost_nodes) and refreshes
+    "domain_clamps",            # values an update left outside the EOS domain by round-off,
+                                # set to its edge (Integrator.domain_tolerance)
 )
 
 #: Phases timed in ``stats["phase_seconds"]`` (wall seconds, time.perf_counter).

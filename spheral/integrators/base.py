@@ -30,7 +30,7 @@ import warnings
 
 from .. import parallel
 from ..database import DataBase
-from ..errors import StepFailedError, TimeStepError, ValidationError
+from ..errors import DomainError, StepFailedError, TimeStepError, ValidationError
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
 from ._ghosts import GhostsAndConnectivity
@@ -189,6 +189,15 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
 
     name = "Integrator"
     order = None
+    #: Relative tolerance of the domain check after each update (``_check_domain``), or
+    #: None (the default: no check, as the spec). With a number, a density or thermal
+    #: energy outside the equation of state's domain by at most this times the field's
+    #: largest magnitude on its node list is round-off, set to the edge and counted in
+    #: ``stats["domain_clamps"]``; further outside it fails the try (DomainError), which
+    #: is retried with a smaller dt. Off by default while the compatible-energy split
+    #: still leaves cold nodes measurably negative (Sedov, n = 50: -6.2e-6 at step 342),
+    #: which the check would turn into a failed run. 1e-10 is the suggested value.
+    domain_tolerance = None
     derivative_evaluations_per_step = None
     implicit = False
     checks_dt = False
@@ -257,6 +266,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._initial_checked = False  # the state of the first step was checked
         self._last_votes = []        # (package, vote, reason) of the last dt selection
         self._failure_cause = None   # exception behind the last failed try, if any
+        self._failure_where = ""     # where it was raised
+        self._eos_floors = False     # some EOS has a thermal-energy floor (_gather_requirements)
         self._ghosts0 = ()
         self._snapshots = {}         # slot -> owned snapshot refilled every step
         packages = list(packages) if not isinstance(packages, Physics) else [packages]
@@ -456,7 +467,15 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
                     self._warn_unchecked_try()
                 self._step_t0 = self._current_time
                 stats["tries"] += 1
-                success = bool(self._step(max_time, state, derivs))
+                self._failure_cause = None
+                try:
+                    success = bool(self._step(max_time, state, derivs))
+                except DomainError as exc:
+                    # an update left the equation of state's domain (domain_tolerance):
+                    # a failed try, retried with a smaller dt
+                    self._failure_cause = exc
+                    self._failure_where = self._describe_where()
+                    success = False
                 if success:
                     break
                 stats["rejected_steps"] += 1
@@ -527,6 +546,9 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._dt_multiplier = 1.0
 
     def _failure_reason(self):
+        if self._failure_cause is not None:
+            exc = self._failure_cause
+            return f"the last try failed{self._failure_where}: {type(exc).__name__}: {exc}"
         if self._check_vote is not None:
             label, reason = self._check_vote
             return f"last rejected by the dt vote of package {label!r}: {reason}"

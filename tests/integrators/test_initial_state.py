@@ -194,3 +194,15 @@ def test_thermal_energy_stays_in_its_domain_after_a_physical_perturbation():
     for _ in range(3):
         integ.step(0.6)
     assert np.all(nodes.specific_thermal_energy[:] >= 0.0)
+
+
+def test_with_the_domain_rule_the_perturbed_inflow_stays_in_its_domain():
+    """The same run with Integrator.domain_tolerance on: the tries that leave the domain by
+    more than round-off are retried with smaller steps, the rest clamped."""
+    nodes, integ = readme_noh(n=8, dim=2)
+    integ.domain_tolerance = 1e-10
+    nodes.velocity.values[27, 0] = -1.1
+    for _ in range(3):
+        integ.step(0.6)
+    assert np.all(nodes.specific_thermal_energy[:] >= 0.0)
+    assert integ.stats["rejected_steps"] > 0 and integ.stats["domain_clamps"] > 0
