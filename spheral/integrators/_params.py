@@ -92,6 +92,7 @@ TIME_CONTROLS = {
     "update_boundary_frequency": Integer(low=1),
     "rigorous_boundaries": Boolean(),
     "cull_ghost_nodes": Boolean(),
+    "clamp_dt_min": Boolean(),
     "last_dt": Real(low=0.0, low_open=True, allow_inf=True),
     "current_time": Real(),
     "current_cycle": Integer(low=0),

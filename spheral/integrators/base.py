@@ -116,6 +116,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         (default 0.5).
     allow_dt_check : bool, optional
         Enable that check (default True; Spheral: False, see DESIGN "deliberate changes").
+    clamp_dt_min : bool, optional
+        What a package vote below ``dt_min`` does: False (default) fails the step with a
+        :class:`~spheral.TimeStepError` naming the votes (the solution has blown up, or
+        ``dt_min`` is too large); True raises dt to ``dt_min``, as Spheral does (a step
+        longer than the packages allow). Deliberate change from the spec.
     update_boundary_frequency : int, optional
         Create ghost nodes (and rebuild connectivity) every this many cycles (default 1).
     rigorous_boundaries : bool, optional
@@ -211,6 +216,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
     update_boundary_frequency = TimeControl()
     rigorous_boundaries = TimeControl()
     cull_ghost_nodes = TimeControl()
+    clamp_dt_min = TimeControl()
     last_dt = TimeControl()
     current_time = TimeControl()
     current_cycle = TimeControl()
@@ -225,7 +231,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
     def __init__(self, db, packages=(), *, dt_min=0.0, dt_max=math.inf, dt_growth=2.0,
                  dt_check_frac=0.5, allow_dt_check=True, update_boundary_frequency=1,
                  rigorous_boundaries=False, cull_ghost_nodes=False, last_dt=math.inf,
-                 current_time=0.0, current_cycle=0, check_contracts=True):
+                 current_time=0.0, current_cycle=0, check_contracts=True, clamp_dt_min=False):
         if not isinstance(db, DataBase):
             raise ValidationError(
                 f"{type(self).__name__}: parameter 'db' must be a spheral.DataBase, got "
@@ -239,6 +245,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self.update_boundary_frequency = update_boundary_frequency
         self.rigorous_boundaries = rigorous_boundaries
         self.cull_ghost_nodes = cull_ghost_nodes
+        self.clamp_dt_min = clamp_dt_min
         self.last_dt = last_dt
         self.current_time = current_time
         self.current_cycle = current_cycle
@@ -665,6 +672,15 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         if dt > dt_max:
             dt, limiter, reason = dt_max, "integrator", "dt_max"
         if dt < dt_min:
+            if not (self._clamp_dt_min or isinstance(limiter, str)):
+                # a package (not the growth limit) asks for less than the smallest dt
+                votes = "; ".join(f"{p.label()}: {vote!r} ({why})" for p, vote, why in
+                                  self._last_votes if vote > 0.0)
+                raise TimeStepError(
+                    f"{self.name}: dt = {dt!r} from {limiter.label()} ({reason}) is below "
+                    f"dt_min = {dt_min!r}: the solution has blown up, or dt_min is too large "
+                    f"(clamp_dt_min=True takes dt_min instead, as Spheral does); the votes: "
+                    f"{votes or 'none'}")
             dt, limiter, reason = dt_min, "integrator", "dt_min"
         if not (math.isfinite(dt) and dt > 0.0):
             raise TimeStepError(
@@ -754,6 +770,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
             "update_boundary_frequency": self._update_boundary_frequency,
             "rigorous_boundaries": self._rigorous_boundaries,
             "cull_ghost_nodes": self._cull_ghost_nodes,
+            "clamp_dt_min": self._clamp_dt_min,
         }
 
     def restore_dump(self, values):

@@ -68,7 +68,8 @@ class Sod(Scene):
         for w in walls:
             hydro.append_boundary(w)
         start_up(db, hydro, walls)
-        integ = make_integrator(p["integrator"], db, [hydro], dt_max=0.01)
+        # dt_min: a vote below it is a blow-up (Integrator.clamp_dt_min), not a step
+        integ = make_integrator(p["integrator"], db, [hydro], dt_min=1e-8, dt_max=0.01)
         exact = ExactRiemann(1.0, 0.0, 1.0, 0.125, 0.0, 0.1, gamma, 0.5)
 
         def profiles(db, t):

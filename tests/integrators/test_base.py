@@ -114,9 +114,9 @@ def test_votes_above_dt_max_and_growth_limit(line):
     assert integ.dt_limiter == "integrator" and "dt_growth" in integ.dt_reason
 
 
-def test_dt_min_raises_small_votes(line):
+def test_dt_min_raises_small_votes_with_clamp_dt_min(line):
     nl, db = line
-    integ = ForwardEuler(db, make(nl, [1e-9]), dt_min=0.25)
+    integ = ForwardEuler(db, make(nl, [1e-9]), dt_min=0.25, clamp_dt_min=True)
     integ.step(10.0)
     assert integ.last_dt == 0.25 and integ.dt_reason == "dt_min"
 

@@ -25,8 +25,10 @@ def test_sod_blowup_names_the_vote_that_stalled_the_clock():
             integ.step(problem.goal_time)
     assert isinstance(info.value.__cause__, sph.TimeStepError)
     msg = str(info.value)
-    assert "does not advance t = " in msg
-    assert re.search(r"the votes: SPH: [0-9.e+-]+ \(SPH \w+ limit: node \d+ of node list "
+    # the scene's dt_min (1e-8) stops it before the clock stalls (dt = 1.3e-20 had got
+    # through with no dt_min)
+    assert "is below dt_min = 1e-08: the solution has blown up" in msg
+    assert re.search(r"the votes: SPH: [0-9.e+-]+ \(SPH [\w ]+ limit: node \d+ of node list "
                      r"'gas'", msg)
     assert integ.current_cycle < 20
 
@@ -61,6 +63,24 @@ def test_a_vanishing_vote_fails_the_step_and_keeps_the_clock():
                        r"at t = 1.0\) does not advance t = 1.0.*the votes: Vanishing: 1e-30"):
         integ.step(10.0)
     assert integ.current_time == pytest.approx(1.0) and integ.current_cycle == 4
+
+
+def test_a_vote_below_dt_min_fails_unless_clamp_dt_min():
+    """A package vote below dt_min is a failure naming the votes; clamp_dt_min=True takes
+    dt_min instead, as Spheral does."""
+    nl = sph.NodeList("dust", n=2, dim=1)
+    db = sph.DataBase([nl])
+    integ = sph.ForwardEuler(db, [Vanishing()], dt_max=1.0, dt_min=1e-6)
+    for _ in range(4):
+        integ.step(10.0)
+    with pytest.raises(sph.StepFailedError, match=r"dt = 1e-30 from Vanishing \(vanishing vote "
+                       r"at t = 1.0\) is below dt_min = 1e-06.*the votes: Vanishing: 1e-30"):
+        integ.step(10.0)
+    assert integ.current_time == pytest.approx(1.0) and integ.current_cycle == 4
+    integ.clamp_dt_min = True
+    integ.step(10.0)
+    assert integ.last_dt == 1e-6 and integ.dt_reason == "dt_min"
+    assert integ.dump_state()["clamp_dt_min"] is True
 
 
 @pytest.mark.parametrize("name", ["SynchronousRK4", "CheapSynchronousRK2"])

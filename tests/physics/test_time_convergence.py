@@ -54,7 +54,8 @@ def _build(integrator, dt, compatible, viscosity):
     cls = plugins.load("spheral.integrators", integrator)
     if dt is None:
         return nodes, hydro, cls
-    integ = cls(db, [hydro], dt_min=dt, dt_max=dt, last_dt=dt, allow_dt_check=False)
+    integ = cls(db, [hydro], dt_min=dt, dt_max=dt, last_dt=dt, allow_dt_check=False,
+                clamp_dt_min=True)
     return nodes, integ
 
 
