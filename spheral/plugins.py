@@ -64,6 +64,7 @@ from ._plugin_registry import (
 )
 
 __all__ = [
+    "origin",
     "GROUPS",
     "AUTOLOAD_ENV",
     "PluginInfo",
@@ -200,6 +201,22 @@ def describe(group=None):
         imported.
     """
     return _registry.describe(group)
+
+
+def origin(obj):
+    """Where a plugin object comes from, for error messages: ``"entry point 'name' in group
+    'g' (distribution 'd' 1.0)"`` for each entry point whose value is ``obj`` (by module and
+    qualified name), ``"module:qualname"`` when none is. Nothing is imported."""
+    cls = obj if isinstance(obj, type) or callable(obj) else type(obj)
+    module = getattr(cls, "__module__", None)
+    qual = getattr(cls, "__qualname__", None) or getattr(cls, "__name__", repr(cls))
+    value = f"{module}:{qual}" if module else qual
+    rows = [r for r in describe() if r.value == value]
+    if not rows:
+        return value
+    return "; ".join(
+        f"entry point {r.name!r} in group {r.group!r} (distribution {r.distribution!r}"
+        f"{' ' + r.version if r.version else ''})" for r in rows)
 
 
 def clashes(group=None):

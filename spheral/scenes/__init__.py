@@ -15,7 +15,7 @@ Examples
 
 import os
 
-from ..errors import PluginError, SceneError
+from ..errors import PluginError, SceneError, SpheralError
 from .base import Option, Problem, Scene, norms
 
 __all__ = ["Option", "Scene", "Problem", "norms", "names", "get", "load", "is_scene_file",
@@ -65,14 +65,23 @@ def is_scene_file(spec):
 
 def instantiate(obj, name, options):
     """A Scene instance from a registered object and option values."""
-    if isinstance(obj, type) and issubclass(obj, Scene):
-        scene = obj(**options)
-    elif isinstance(obj, Scene):
-        scene = type(obj)(**{**obj.params, **options})
-    elif callable(obj):
-        scene = obj(**options)
-    else:
+    if not (isinstance(obj, (type, Scene)) or callable(obj)):
         raise SceneError(f"scene {name!r} is a {type(obj).__name__}, not a scene")
+    try:
+        if isinstance(obj, type) and issubclass(obj, Scene):
+            scene = obj(**options)
+        elif isinstance(obj, Scene):
+            scene = type(obj)(**{**obj.params, **options})
+        else:
+            scene = obj(**options)
+    except SpheralError:
+        raise
+    except Exception as exc:
+        # a plugin's constructor: name it, and where it comes from
+        from .. import plugins
+
+        raise SceneError(f"scene {name!r} ({plugins.origin(obj)}) raised "
+                         f"{type(exc).__name__} while being created: {exc}") from exc
     if not isinstance(scene, Scene):
         raise SceneError(f"scene {name!r}: its factory returned a {type(scene).__name__}, "
                          "expected a spheral.scenes.Scene")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from ..errors import SceneError
+from ..errors import SceneError, SpheralError
 
 __all__ = ["as_bool", "make_kernel", "make_viscosity", "make_integrator", "reflecting", "periodic",
            "start_up", "grid_norms", "lattice_sectors", "radial_bins", "KERNELS", "VISCOSITIES",
@@ -69,7 +69,13 @@ def make_integrator(name, db, packages, **controls):
         cls = plugins.load("spheral.integrators", name)
     except Exception as exc:
         raise SceneError(f"integrator {name!r} could not be loaded: {exc}") from exc
-    return cls(db, packages, **controls)
+    try:
+        return cls(db, packages, **controls)
+    except SpheralError:
+        raise
+    except Exception as exc:
+        raise SceneError(f"integrator {name!r} ({plugins.origin(cls)}) raised "
+                         f"{type(exc).__name__} while being created: {exc}") from exc
 
 
 def reflecting(point, normal):

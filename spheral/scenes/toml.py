@@ -189,6 +189,11 @@ def _construct(src, where, cls, kwargs, dim=None, db=None, key=None):
         raise src.error(where, f"{cls.__name__}: {exc}", key=key) from exc
     except (TypeError, ValueError) as exc:
         raise src.error(where, f"cannot build {cls.__name__}({kwargs}): {exc}", key=key) from exc
+    except Exception as exc:
+        from .. import plugins
+
+        raise src.error(where, f"{cls.__name__} ({plugins.origin(cls)}) raised "
+                        f"{type(exc).__name__} while being created: {exc}", key=key) from exc
 
 
 def _module_class(src, where, module_name, type_name, key="type"):

@@ -307,3 +307,37 @@ def test_system_exit_at_plugin_import_is_contained(fake_site):
                        r"SystemExit: 2"):
         plugins.load(SCENES, "quits")
     assert plugins.load(SCENES, "sod") is not None     # the others are unaffected
+
+
+def test_a_plugin_whose_constructor_raises_is_named(fake_site):
+    """A plugin scene or integrator whose __init__ raised was reported without its name;
+    the error now names the entry point, the distribution and the exception."""
+    from spheral import SceneError, scenes
+
+    mod = fake_site.add_module(fake_site.module_name("breaks"), """
+from spheral.scenes import Scene
+from spheral.integrators import ForwardEuler
+
+
+class Broken(Scene):
+    def __init__(self, **options):
+        raise RuntimeError("no such lattice")
+
+
+class BrokenIntegrator(ForwardEuler):
+    def __init__(self, db, packages=(), **kw):
+        raise KeyError("solver")
+""")
+    fake_site.add_distribution("broken-plugins", "0.3", {
+        SCENES: {"broken": f"{mod}:Broken"},
+        "spheral.integrators": {"BrokenIntegrator": f"{mod}:BrokenIntegrator"}})
+    with pytest.raises(SceneError, match=r"scene 'broken' \(entry point 'broken' in group "
+                       r"'spheral.scenes' \(distribution 'broken-plugins' 0.3\)\) raised "
+                       r"RuntimeError while being created: no such lattice"):
+        scenes.load("broken")
+    from spheral.scenes._hydro_common import make_integrator
+
+    db = __import__("spheral").DataBase([])
+    with pytest.raises(SceneError, match=r"integrator 'BrokenIntegrator' \(entry point "
+                       r"'BrokenIntegrator'.*'broken-plugins' 0.3\)\) raised KeyError"):
+        make_integrator("BrokenIntegrator", db, [])

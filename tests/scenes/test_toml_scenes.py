@@ -329,3 +329,22 @@ def test_declared_sph_problem_from_the_examples():
     prof = p.profiles(p.db, c.time)
     assert set(prof) == {"x", "mass density", "specific thermal energy", "velocity"}
     assert prof["mass density"][1] is None
+
+
+class _Exploding(Oscillator):
+    """A plugin package whose constructor raises something other than a SpheralError."""
+
+    def __init__(self, db, omega=1.0, cfl=0.1):
+        raise RuntimeError("no license for this solver")
+
+
+def test_a_package_whose_constructor_raises_is_named(tmp_path):
+    plugins.register("spheral.physics", "test-oscillator", _Exploding, override=True)
+    try:
+        path = write(tmp_path, DECLARED)
+        with pytest.raises(sph.SceneError, match=r"packages\[0\]: _Exploding \(entry point "
+                           r"'test-oscillator' in group 'spheral.physics'.*\) raised "
+                           r"RuntimeError while being created: no license"):
+            scenes.load(path).build()
+    finally:
+        plugins.unregister("spheral.physics", "test-oscillator")
