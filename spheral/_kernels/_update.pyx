@@ -2,8 +2,9 @@
 #
 # `resolve_order` turns the policy map {field name: {full key: policy}} into one list of
 # (key, policy) pairs in dependency order, following Spheral's State::update: a policy may
-# fire once none of its declared dependencies (field names, its own excepted) is still
-# waiting; a field's wildcard policy ("name|*") fires before its per-node-list ones; a field
+# fire once none of its declared dependencies (field names, its own included, so that a
+# policy depending on its own field is a cycle, as in Spheral) is still waiting; a field's
+# wildcard policy ("name|*") fires before its per-node-list ones; a field
 # name stops waiting when all of its policies have fired. Passes repeat until every policy has
 # fired; a pass without progress means a cycle. Within a pass, field names are visited in
 # sorted order (Spheral's std::map order), so the result is deterministic. The order depends
@@ -39,7 +40,9 @@ def resolve_order(dict policies, str wildcard_suffix):
         for name, key, policy in remaining:
             ready = True
             for dep in policy.dependencies:
-                if dep != name and waiting_count.get(dep, 0) > 0:
+                # a dependency on the policy's own field name can never be met (Spheral's
+                # State::update reports it as a cycle too)
+                if waiting_count.get(dep, 0) > 0:
                     ready = False
                     break
             if ready and not key.endswith(wildcard_suffix):
@@ -61,8 +64,10 @@ def resolve_order(dict policies, str wildcard_suffix):
                 if key in seen:
                     continue
                 seen.add(key)
+                own = (f" (its own field name {name!r}: a policy cannot wait for itself)"
+                       if name in policy.dependencies else "")
                 lines.append(f"  {key!r} ({type(policy).__name__}) depends on "
-                             f"{list(policy.dependencies)}")
+                             f"{list(policy.dependencies)}{own}")
             raise CircularDependencyError(
                 "State.update: the update-policy dependency graph is circular; these policies "
                 "could not fire:\n" + "\n".join(lines)

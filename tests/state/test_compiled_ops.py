@@ -245,3 +245,11 @@ def test_the_update_order_is_resolved_once_per_run(monkeypatch):
     hydro.density_update = "sum"
     integ.step(1e9)
     assert len(calls) == 2
+
+
+def test_a_policy_that_depends_on_its_own_field_is_a_cycle():
+    """As Spheral's State::update: the own field is never complete before the policy fires."""
+    state, derivs, q = _problem(lambda: P.IncrementState(depends_on=("q",)), {D + "q": None})
+    with pytest.raises(sph.CircularDependencyError, match=r"'q\|gas' \(IncrementState\) "
+                       r"depends on \['q'\] \(its own field name 'q'"):
+        state.update(derivs, 0.1, 0.0, 0.1)
