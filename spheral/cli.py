@@ -465,6 +465,11 @@ def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goa
         "phase_seconds": stats["phase_seconds"],
         "counters": counters,
         "errors": errors,
+        # the dt votes of the last selection, and what limited dt: why a run stalled
+        "dt_votes": [{"package": label, "dt": dt, "reason": why}
+                     for label, dt, why in getattr(integ, "last_votes", ())],
+        "dt_limiter": getattr(integ, "dt_limiter", None),
+        "dt_reason": getattr(integ, "dt_reason", None),
         "conservation": ctrl.conservation(),
         "info": dict(problem.info or {}),
         "restarted_from": ctrl.restored_from,

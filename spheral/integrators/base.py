@@ -627,6 +627,19 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
             raise TimeStepError(f"package {package.label()!r} voted dt=NaN ({reason})")
         return dt, reason
 
+    @property
+    def last_votes(self):
+        """The votes of the last dt selection: ``(package label, dt, reason)`` per package,
+        in package order (what a blow-up's error and ``summary.json`` report)."""
+        out = []
+        for p, vote, why in self._last_votes:
+            try:
+                label = p.label()
+            except Exception:
+                label = type(p).__name__
+            out.append((label, vote, why))
+        return tuple(out)
+
     def select_dt(self, dt_min, dt_max, state, derivs):
         """The smallest positive package vote, with multiplier, growth limit and bounds.
 

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -486,3 +487,18 @@ def test_out_with_an_earlier_run_is_refused_unless_overwrite(tmp_path, capsys, o
     assert not (out / "restart").exists()                     # this run wrote none
     assert not list(out.glob("**/.*.tmp"))
     assert summary(out)["status"] == "ok"
+
+
+def test_a_blown_up_run_keeps_its_last_votes_in_the_summary(tmp_path, capsys):
+    """spheral run sod --set cfl=2 --set integrator=ForwardEuler: the summary says which
+    vote stalled it (package, limit, node, dt)."""
+    out = tmp_path / "blowup"
+    with pytest.warns(sph.SpheralWarning, match="cfl"):
+        code, _, err = run(capsys, "run", "sod", "--set", "cfl=2", "--set",
+                           "integrator=ForwardEuler", "--out", str(out))
+    assert code == 1 and "below dt_min" in err
+    s = summary(out)
+    assert s["status"] == "failed"
+    (vote,) = [v for v in s["dt_votes"] if v["package"] == "SPH"]
+    assert 0.0 < vote["dt"] < 1e-8 and s["dt_limiter"] is not None
+    assert re.search(r"SPH [\w ]+ limit: node \d+ of node list 'gas'", vote["reason"])
