@@ -429,8 +429,6 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
             chained.
         """
         start = _perf()
-        stats = self.stats
-        ps = stats["phase_seconds"]
         max_time = self._check_max_time(max_time)
         if not self._initial_checked:
             check_initial_state(self.db, self.boundaries)
@@ -441,89 +439,104 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         clock = (self._current_time, self._current_cycle, self._last_dt, self._dt_multiplier)
         db = self.db
         conn0 = (db.connectivity_map, db.connectivity_options)
-        state = derivs = None
-        success = False
+        state, success = None, False
         try:
-            self._gather_requirements()
-            if self._rigorous_boundaries:
-                pass  # apply_ghost_boundaries below recreates ghosts and connectivity
-            elif (self._current_cycle % self._update_boundary_frequency == 0
-                  or self._force_ghost_reset):
-                self._set_ghost_nodes()
-            elif self._connectivity_stale():
-                self._update_connectivity()
-            t0 = _perf()
-            self._where = ("register_state/register_derivatives", None)
-            state = State(db, self._packages)
-            derivs = StateDerivatives(db, self._packages)
-            self._where = None
-            ps["setup"] += _perf() - t0
-            self.apply_ghost_boundaries(state, derivs)
+            state, derivs = self._begin_step()
             # the beginning of the step is after the ghost and connectivity set-up: retries
             # and failures restore this connectivity, which numbers the current ghosts
             conn0 = (db.connectivity_map, db.connectivity_options)
-            t0 = _perf()
-            snapshot = self._reused_snapshot("beginning of step", state)
-            self._ghosts0 = tuple(nl.n_ghost for nl in db.node_lists)
-            self._state0 = snapshot
-            stats["snapshots"] += 1
-            ps["snapshot"] += _perf() - t0
-            for attempt in range(1, MAX_TRIES + 1):
-                self._checking = self._allow_dt_check and attempt < MAX_TRIES
-                if attempt == MAX_TRIES and self._allow_dt_check and self._check_vote:
-                    self._warn_unchecked_try()
-                self._step_t0 = self._current_time
-                stats["tries"] += 1
-                self._failure_cause = None
-                try:
-                    success = bool(self._step(max_time, state, derivs))
-                except DomainError as exc:
-                    # an update left the equation of state's domain (domain_tolerance):
-                    # a failed try, retried with a smaller dt
-                    self._failure_cause = exc
-                    self._failure_where = self._describe_where()
-                    success = False
-                if success:
-                    break
-                stats["rejected_steps"] += 1
-                self._restore(state, clock, conn0, multiplier=False)
-                self._after_rejection(attempt)
-                if self._force_ghost_reset:
-                    self.set_ghost_nodes()
-                    self.apply_ghost_boundaries(state, derivs)
+            success = self._tries(max_time, state, derivs, clock, conn0)
         except BaseException as exc:
-            where = self._describe_where()
-            restore_error = None
-            if state is not None and self._state0 is not None:
-                try:
-                    self._restore(state, clock, conn0, multiplier=True)
-                except Exception as rexc:  # pragma: no cover - defensive
-                    restore_error = rexc
-            else:
-                self._restore_clock(clock, multiplier=True)
-            self._end_step()
-            stats["seconds"] += _perf() - start
-            if not isinstance(exc, Exception):
-                raise
-            restored = ("the state was restored to the beginning of the step"
-                        if restore_error is None else
-                        f"restoring the beginning state also failed ({restore_error!r})")
-            raise StepFailedError(
-                f"{self.name}: step {clock[1]} from t={clock[0]!r} failed{where}: "
-                f"{type(exc).__name__}: {exc}; {restored}") from exc
+            self._fail_step(exc, state, clock, conn0, start)
         if not success:
             self._restore_clock(clock, multiplier=True)
             self._end_step()
-            stats["seconds"] += _perf() - start
+            self.stats["seconds"] += _perf() - start
             raise StepFailedError(
                 f"{self.name}: step {clock[1]} from t={clock[0]!r} failed {MAX_TRIES} tries "
                 f"({self._failure_reason()}); the state was restored to the beginning of the "
                 "step") from self._failure_cause
         self._after_success()
         self._end_step()
-        stats["steps"] += 1
-        stats["seconds"] += _perf() - start
+        self.stats["steps"] += 1
+        self.stats["seconds"] += _perf() - start
         return True
+
+    def _begin_step(self):
+        """Ghosts and connectivity as the cycle needs, the step's State and StateDerivatives
+        with their ghosts refreshed, and the beginning-of-step snapshot."""
+        ps = self.stats["phase_seconds"]
+        self._gather_requirements()
+        if self._rigorous_boundaries:
+            pass  # apply_ghost_boundaries below recreates ghosts and connectivity
+        elif (self._current_cycle % self._update_boundary_frequency == 0
+              or self._force_ghost_reset):
+            self._set_ghost_nodes()
+        elif self._connectivity_stale():
+            self._update_connectivity()
+        t0 = _perf()
+        self._where = ("register_state/register_derivatives", None)
+        state = State(self.db, self._packages)
+        derivs = StateDerivatives(self.db, self._packages)
+        self._where = None
+        ps["setup"] += _perf() - t0
+        self.apply_ghost_boundaries(state, derivs)
+        t0 = _perf()
+        self._state0 = self._reused_snapshot("beginning of step", state)
+        self._ghosts0 = tuple(nl.n_ghost for nl in self.db.node_lists)
+        self.stats["snapshots"] += 1
+        ps["snapshot"] += _perf() - t0
+        return state, derivs
+
+    def _tries(self, max_time, state, derivs, clock, conn0):
+        """Up to MAX_TRIES tries of the concrete step, each from the beginning state with
+        half the previous multiplier; True once one is accepted."""
+        stats = self.stats
+        for attempt in range(1, MAX_TRIES + 1):
+            self._checking = self._allow_dt_check and attempt < MAX_TRIES
+            if attempt == MAX_TRIES and self._allow_dt_check and self._check_vote:
+                self._warn_unchecked_try()
+            self._step_t0 = self._current_time
+            stats["tries"] += 1
+            self._failure_cause = None
+            try:
+                if self._step(max_time, state, derivs):
+                    return True
+            except DomainError as exc:
+                # an update left the equation of state's domain (domain_tolerance): a
+                # failed try, retried with a smaller dt
+                self._failure_cause = exc
+                self._failure_where = self._describe_where()
+            stats["rejected_steps"] += 1
+            self._restore(state, clock, conn0, multiplier=False)
+            self._after_rejection(attempt)
+            if self._force_ghost_reset:
+                self.set_ghost_nodes()
+                self.apply_ghost_boundaries(state, derivs)
+        return False
+
+    def _fail_step(self, exc, state, clock, conn0, start):
+        """Put the beginning of the step back after ``exc`` and raise StepFailedError (or
+        ``exc`` itself when it is not an Exception: KeyboardInterrupt, SystemExit)."""
+        where = self._describe_where()
+        restore_error = None
+        if state is not None and self._state0 is not None:
+            try:
+                self._restore(state, clock, conn0, multiplier=True)
+            except Exception as rexc:  # pragma: no cover - defensive
+                restore_error = rexc
+        else:
+            self._restore_clock(clock, multiplier=True)
+        self._end_step()
+        self.stats["seconds"] += _perf() - start
+        if not isinstance(exc, Exception):
+            raise exc
+        restored = ("the state was restored to the beginning of the step"
+                    if restore_error is None else
+                    f"restoring the beginning state also failed ({restore_error!r})")
+        raise StepFailedError(
+            f"{self.name}: step {clock[1]} from t={clock[0]!r} failed{where}: "
+            f"{type(exc).__name__}: {exc}; {restored}") from exc
 
     def _step(self, max_time, state, derivs):
         """Take one try of the concrete method; return False to reject it.
