@@ -85,28 +85,15 @@ from libc.string cimport memcpy
 
 cdef bint _copy_buffer(object dst, object src) except -1:
     # dst[...] = src for two C-contiguous buffers of equal size; False if they are not
-    cdef Py_buffer bd, bs
-    cdef bint ok = False
-    PyObject_GetBuffer(dst, &bd, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE)
-    try:
-        PyObject_GetBuffer(src, &bs, PyBUF_C_CONTIGUOUS)
-        try:
-            if bd.len == bs.len:
-                if bd.buf != bs.buf:
-                    memcpy(bd.buf, bs.buf, bd.len)
-                ok = True
-        finally:
-            PyBuffer_Release(&bs)
-    finally:
-        PyBuffer_Release(&bd)
-    return ok
+    return _copy_tail(dst, src, 0)
 
 
 cdef bint _copy_tail(object dst, object src, Py_ssize_t rows) except -1:
-    # dst[rows:] = src[rows:] for two C-contiguous buffers of equal size and shape[0]
+    # dst[rows:] = src[rows:] for two C-contiguous buffers of equal size (rows counted
+    # along dst's first axis); False if they are not
     cdef Py_buffer bd, bs
     cdef bint ok = False
-    cdef Py_ssize_t n = dst.shape[0], start
+    cdef Py_ssize_t n = dst.shape[0] if rows else 1, start
     if n == 0 or rows > n:
         return rows == n
     PyObject_GetBuffer(dst, &bd, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE)

@@ -917,140 +917,17 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     are not computed: the velocity-gradient correction or the summed density is not
     wanted then.
     """
-    return _sph_pairs(pi, pj, dim, kind, norm, x, v, H, m, rho, P, cs, omega, list_id, Cl, Cq,
-                      eps2, linear_in_expansion, quadratic_in_expansion, balsara, fshear,
-                      limiter, DvDxQ, eta_crit, eta_fold, eps_tensile, n_tensile, WnPerh,
-                      xsph, compatible, DvDt, DepsDt, DvDx, Mc, rho_sum, wsum, nneigh, max_q,
-                      xsph_dv, xsph_w, pacc, n_positive)
-
-
-cdef Py_ssize_t _sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
-                             const double[:, ::1] x, const double[:, ::1] v, const double[:, ::1] H,
-                             const double[::1] m, const double[::1] rho, const double[::1] P,
-                             const double[::1] cs, const double[::1] omega, const int64_t[::1] list_id,
-                             double Cl, double Cq, double eps2, bint linear_in_expansion,
-                             bint quadratic_in_expansion, bint balsara, const double[::1] fshear,
-                             bint limiter, const double[:, ::1] DvDxQ, double eta_crit, double eta_fold,
-                             double eps_tensile, double n_tensile, double WnPerh,
-                             bint xsph, bint compatible,
-                             double[:, ::1] DvDt, double[::1] DepsDt, double[:, ::1] DvDx, double[:, ::1] Mc,
-                             double[::1] rho_sum, double[::1] wsum, double[::1] nneigh, double[::1] max_q,
-                             double[:, ::1] xsph_dv, double[::1] xsph_w, double[:, ::1] pacc,
-                             Py_ssize_t n_positive) except -2:
-    
-    cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
-    cdef Py_ssize_t DD = dim * dim
-    cdef _Hydro A
-    cdef double* prep = NULL
-    cdef char* scratch = NULL
-    cdef size_t size = 0
-    cdef double* IN = NULL
-    if dim < 1 or dim > 3:
-        raise ValueError(f"_sph.sph_pairs: dim must be 1, 2 or 3, got {dim}")
-    _check_rows("pj", pj.shape[0], npairs)
-    for name, arr in (("x", x), ("v", v), ("DvDt", DvDt)):
-        _check_rows(name, arr.shape[0], n, arr.shape[1], dim)
-    for name, arr in (("H", H), ("DvDx", DvDx)):
-        _check_rows(name, arr.shape[0], n, arr.shape[1], DD)
-    for name, arr in (("m", m), ("rho", rho), ("P", P), ("cs", cs), ("omega", omega),
-                      ("list_id", list_id), ("DepsDt", DepsDt), ("wsum", wsum),
-                      ("nneigh", nneigh), ("max_q", max_q)):
-        _check_rows(name, arr.shape[0], n)
-    if balsara:
-        _check_rows("fshear", fshear.shape[0], n)
-    if limiter:
-        _check_rows("DvDxQ", DvDxQ.shape[0], n, DvDxQ.shape[1], DD)
-    if xsph:
-        _check_rows("xsph_dv", xsph_dv.shape[0], n, xsph_dv.shape[1], dim)
-        _check_rows("xsph_w", xsph_w.shape[0], n)
-    if compatible:
-        _check_rows("pacc", pacc.shape[0], npairs, pacc.shape[1], dim)
-    A.do_M = Mc.shape[0] >= n
-    A.do_rho = rho_sum.shape[0] >= n
-    if A.do_M:
-        _check_rows("Mc", Mc.shape[0], n, Mc.shape[1], DD)
-    if n_positive < 0 or n_positive > n:
-        raise ValueError(f"_sph.sph_pairs: n_positive must be in [0, {n}], got {n_positive}")
-    if n == 0:
-        return -1
-    A.n = n
-    A.npairs = npairs
-    A.pi = &pi[0] if npairs else NULL
-    A.pj = &pj[0] if npairs else NULL
-    A.kind = kind
-    A.norm = norm
-    A.x = &x[0, 0]
-    A.v = &v[0, 0]
-    A.H = &H[0, 0]
-    A.m = &m[0]
-    A.rho = &rho[0]
-    A.P = &P[0]
-    A.cs = &cs[0]
-    A.lid = &list_id[0]
-    A.prep = prep
-    A.Cl = Cl
-    A.Cq = Cq
-    A.eps2 = eps2
-    A.linear = linear_in_expansion
-    A.quadratic = quadratic_in_expansion
-    A.balsara = balsara
-    A.fshear = &fshear[0] if balsara else NULL
-    A.limiter = limiter
-    A.G = &DvDxQ[0, 0] if limiter else NULL
-    A.eta_crit = eta_crit
-    A.eta_fold = eta_fold
-    A.tensile = eps_tensile != 0.0
-    A.eps_tensile = eps_tensile
-    A.n_tensile = n_tensile
-    A.WnPerh = WnPerh
-    A.xsph = xsph
-    A.compatible = compatible
-    A.DvDt = &DvDt[0, 0]
-    A.DepsDt = &DepsDt[0]
-    A.DvDx = &DvDx[0, 0]
-    A.Mc = &Mc[0, 0] if A.do_M else NULL
-    A.rho_sum = &rho_sum[0] if A.do_rho else NULL
-    A.wsum = &wsum[0]
-    A.nneigh = &nneigh[0]
-    A.max_q = &max_q[0]
-    A.xsph_dv = &xsph_dv[0, 0] if xsph else NULL
-    A.xsph_w = &xsph_w[0] if xsph else NULL
-    A.pacc = &pacc[0, 0] if compatible and npairs else NULL
-    cdef bint full = balsara or limiter or A.tensile or xsph
-    cdef bint iso = False, nonpositive = False, nomem = False
-    cdef Py_ssize_t bad = -1
-    # the isotropic lean loop (3D) needs the node records; the general loop the per-node
-    # constants ``prep``. (In 2D, with 10 neighbours per node instead of 28, the record
-    # loop measured no faster than the general one.)
-    cdef bint try_iso = dim == 3 and not full
-    if try_iso:
-        scratch = _scratch_take(_SIN * n * sizeof(double) + 64, &size)
-        if scratch == NULL:
-            raise MemoryError(f"_sph.sph_pairs: cannot allocate the records of {n} nodes")
-        IN = <double*> (scratch + (64 - (<size_t> scratch) % 64))
-    else:
-        prep = <double*> malloc(3 * n * sizeof(double))
-        if prep == NULL:
-            raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
-    A.prep = prep
-    with nogil:
-        if try_iso:
-            iso = _iso_prep(<_D3*> NULL, n, &omega[0], IN, &A, n_positive, &nonpositive) == n
-            if iso and not nonpositive:
-                _iso_loop(<_D3*> NULL, &A, IN)
-            if not iso or nonpositive:
-                # anisotropic H, or a density to report: the general path
-                prep = <double*> malloc(3 * n * sizeof(double))
-                A.prep = prep
-                nomem = prep == NULL
-        if (not try_iso or not iso or nonpositive) and not nomem:
-            _general(dim, full, n, &omega[0], prep, &A, n_positive, &bad)
-    if scratch != NULL:
-        _scratch_give(scratch, size)
-    free(prep)
-    if nomem:
-        raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
-    return bad
+    cdef HydroPass hp = HydroPass(
+        dim=dim, kind=kind, norm=norm, Cl=Cl, Cq=Cq, eps2=eps2,
+        linear_in_expansion=linear_in_expansion, quadratic_in_expansion=quadratic_in_expansion,
+        balsara=balsara, limiter=limiter, eta_crit=eta_crit, eta_fold=eta_fold,
+        eps_tensile=eps_tensile, n_tensile=n_tensile, WnPerh=WnPerh, xsph=xsph,
+        compatible=compatible)
+    hp.bind(pi, pj, list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx, wsum, nneigh,
+            max_q, DvDxQ=DvDxQ, Mc=Mc, rho_sum=rho_sum, xsph_dv=xsph_dv, xsph_w=xsph_w)
+    hp.set_fshear(fshear)
+    hp.set_pacc(pacc)
+    return _sph_pairs(hp, n_positive)
 
 
 cdef class HydroPass:
@@ -1166,14 +1043,139 @@ cdef class HydroPass:
         """The pair pass over the bound arrays; returns what ``sph_pairs`` returns."""
         if not self.bound:
             raise ValueError("HydroPass.run: bind the arrays first")
-        return _sph_pairs(self.pi, self.pj, self.dim, self.kind, self.norm, self.x, self.v,
-                          self.H, self.m, self.rho, self.P, self.cs, self.omega, self.list_id,
-                          self.Cl, self.Cq, self.eps2, self.linear, self.quadratic,
-                          self.balsara, self.fshear, self.limiter, self.DvDxQ, self.eta_crit,
-                          self.eta_fold, self.eps_tensile, self.n_tensile, self.WnPerh,
-                          self.xsph, self.compatible, self.DvDt, self.DepsDt, self.DvDx,
-                          self.Mc, self.rho_sum, self.wsum, self.nneigh, self.max_q,
-                          self.xsph_dv, self.xsph_w, self.pacc, n_positive)
+        return _sph_pairs(self, n_positive)
+
+
+cdef Py_ssize_t _sph_pairs(HydroPass p, Py_ssize_t n_positive) except -2:
+    # the pair pass over the arrays and options of ``p`` (sph_pairs documents them)
+    cdef const int64_t[::1] pi = p.pi, pj = p.pj, list_id = p.list_id
+    cdef int dim = p.dim, kind = p.kind
+    cdef double norm = p.norm, Cl = p.Cl, Cq = p.Cq, eps2 = p.eps2
+    cdef double eta_crit = p.eta_crit, eta_fold = p.eta_fold
+    cdef double eps_tensile = p.eps_tensile, n_tensile = p.n_tensile, WnPerh = p.WnPerh
+    cdef bint linear_in_expansion = p.linear, quadratic_in_expansion = p.quadratic
+    cdef bint balsara = p.balsara, limiter = p.limiter, xsph = p.xsph
+    cdef bint compatible = p.compatible
+    cdef const double[:, ::1] x = p.x, v = p.v, H = p.H, DvDxQ = p.DvDxQ
+    cdef const double[::1] m = p.m, rho = p.rho, P = p.P, cs = p.cs, omega = p.omega
+    cdef const double[::1] fshear = p.fshear
+    cdef double[:, ::1] DvDt = p.DvDt, DvDx = p.DvDx, Mc = p.Mc, xsph_dv = p.xsph_dv
+    cdef double[:, ::1] pacc = p.pacc
+    cdef double[::1] DepsDt = p.DepsDt, rho_sum = p.rho_sum, wsum = p.wsum
+    cdef double[::1] nneigh = p.nneigh, max_q = p.max_q, xsph_w = p.xsph_w
+    cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
+    cdef Py_ssize_t DD = dim * dim
+    cdef _Hydro A
+    cdef double* prep = NULL
+    cdef char* scratch = NULL
+    cdef size_t size = 0
+    cdef double* IN = NULL
+    if dim < 1 or dim > 3:
+        raise ValueError(f"_sph.sph_pairs: dim must be 1, 2 or 3, got {dim}")
+    _check_rows("pj", pj.shape[0], npairs)
+    for name, arr in (("x", x), ("v", v), ("DvDt", DvDt)):
+        _check_rows(name, arr.shape[0], n, arr.shape[1], dim)
+    for name, arr in (("H", H), ("DvDx", DvDx)):
+        _check_rows(name, arr.shape[0], n, arr.shape[1], DD)
+    for name, arr in (("m", m), ("rho", rho), ("P", P), ("cs", cs), ("omega", omega),
+                      ("list_id", list_id), ("DepsDt", DepsDt), ("wsum", wsum),
+                      ("nneigh", nneigh), ("max_q", max_q)):
+        _check_rows(name, arr.shape[0], n)
+    if balsara:
+        _check_rows("fshear", fshear.shape[0], n)
+    if limiter:
+        _check_rows("DvDxQ", DvDxQ.shape[0], n, DvDxQ.shape[1], DD)
+    if xsph:
+        _check_rows("xsph_dv", xsph_dv.shape[0], n, xsph_dv.shape[1], dim)
+        _check_rows("xsph_w", xsph_w.shape[0], n)
+    if compatible:
+        _check_rows("pacc", pacc.shape[0], npairs, pacc.shape[1], dim)
+    A.do_M = Mc.shape[0] >= n
+    A.do_rho = rho_sum.shape[0] >= n
+    if A.do_M:
+        _check_rows("Mc", Mc.shape[0], n, Mc.shape[1], DD)
+    if n_positive < 0 or n_positive > n:
+        raise ValueError(f"_sph.sph_pairs: n_positive must be in [0, {n}], got {n_positive}")
+    if n == 0:
+        return -1
+    A.n = n
+    A.npairs = npairs
+    A.pi = &pi[0] if npairs else NULL
+    A.pj = &pj[0] if npairs else NULL
+    A.kind = kind
+    A.norm = norm
+    A.x = &x[0, 0]
+    A.v = &v[0, 0]
+    A.H = &H[0, 0]
+    A.m = &m[0]
+    A.rho = &rho[0]
+    A.P = &P[0]
+    A.cs = &cs[0]
+    A.lid = &list_id[0]
+    A.prep = prep
+    A.Cl = Cl
+    A.Cq = Cq
+    A.eps2 = eps2
+    A.linear = linear_in_expansion
+    A.quadratic = quadratic_in_expansion
+    A.balsara = balsara
+    A.fshear = &fshear[0] if balsara else NULL
+    A.limiter = limiter
+    A.G = &DvDxQ[0, 0] if limiter else NULL
+    A.eta_crit = eta_crit
+    A.eta_fold = eta_fold
+    A.tensile = eps_tensile != 0.0
+    A.eps_tensile = eps_tensile
+    A.n_tensile = n_tensile
+    A.WnPerh = WnPerh
+    A.xsph = xsph
+    A.compatible = compatible
+    A.DvDt = &DvDt[0, 0]
+    A.DepsDt = &DepsDt[0]
+    A.DvDx = &DvDx[0, 0]
+    A.Mc = &Mc[0, 0] if A.do_M else NULL
+    A.rho_sum = &rho_sum[0] if A.do_rho else NULL
+    A.wsum = &wsum[0]
+    A.nneigh = &nneigh[0]
+    A.max_q = &max_q[0]
+    A.xsph_dv = &xsph_dv[0, 0] if xsph else NULL
+    A.xsph_w = &xsph_w[0] if xsph else NULL
+    A.pacc = &pacc[0, 0] if compatible and npairs else NULL
+    cdef bint full = balsara or limiter or A.tensile or xsph
+    cdef bint iso = False, nonpositive = False, nomem = False
+    cdef Py_ssize_t bad = -1
+    # the isotropic lean loop (3D) needs the node records; the general loop the per-node
+    # constants ``prep``. (In 2D, with 10 neighbours per node instead of 28, the record
+    # loop measured no faster than the general one.)
+    cdef bint try_iso = dim == 3 and not full
+    if try_iso:
+        scratch = _scratch_take(_SIN * n * sizeof(double) + 64, &size)
+        if scratch == NULL:
+            raise MemoryError(f"_sph.sph_pairs: cannot allocate the records of {n} nodes")
+        IN = <double*> (scratch + (64 - (<size_t> scratch) % 64))
+    else:
+        prep = <double*> malloc(3 * n * sizeof(double))
+        if prep == NULL:
+            raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
+    A.prep = prep
+    with nogil:
+        if try_iso:
+            iso = _iso_prep(<_D3*> NULL, n, &omega[0], IN, &A, n_positive, &nonpositive) == n
+            if iso and not nonpositive:
+                _iso_loop(<_D3*> NULL, &A, IN)
+            if not iso or nonpositive:
+                # anisotropic H, or a density to report: the general path
+                prep = <double*> malloc(3 * n * sizeof(double))
+                A.prep = prep
+                nomem = prep == NULL
+        if (not try_iso or not iso or nonpositive) and not nomem:
+            _general(dim, full, n, &omega[0], prep, &A, n_positive, &bad)
+    if scratch != NULL:
+        _scratch_give(scratch, size)
+    free(prep)
+    if nomem:
+        raise MemoryError("_sph.sph_pairs: cannot allocate scratch")
+    return bad
 
 
 def run_hydro_pass(HydroPass p, Py_ssize_t n_positive=0):

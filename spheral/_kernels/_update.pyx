@@ -79,38 +79,16 @@ def resolve_order(dict policies, str wildcard_suffix):
 def apply_policies(list order, object state, object derivs, double multiplier, double t,
                    double dt, bint time_advance_only, bint dependent_only,
                    object snapshot, object restore, object check):
-    cdef Py_ssize_t k, n = len(order)
-    cdef str key
-    cdef object policy, saved
-    cdef double m, tdt
-    for k in range(n):
-        key, policy = order[k]
-        m = multiplier
-        tdt = dt
-        if dependent_only and policy.independent():
-            m = 0.0
-            tdt = 0.0
-        saved = None
-        if not getattr(policy, "_checks_finite", False):
-            saved = snapshot(key)
-        try:
-            if time_advance_only:
-                policy.update_as_increment(key, state, derivs, m, t, tdt)
-            else:
-                policy.update(key, state, derivs, m, t, tdt)
-            if saved is not None:
-                check(key, policy)
-        except SpheralError:
-            if saved is not None:
-                restore(key, saved)
-            raise
-        except Exception as exc:
-            if saved is not None:
-                restore(key, saved)
-            raise PolicyError(
-                f"update policy {type(policy).__name__} for key {key!r} raised "
-                f"{type(exc).__name__}: {exc}"
-            ) from exc
+    """Run ``order``, every policy through its own methods (``State.compiled_ops`` off)."""
+    apply_compiled(order, state, derivs, multiplier, t, dt, time_advance_only,
+                   dependent_only, snapshot, restore, check, _OWN_METHODS, _own_methods, None)
+
+
+cdef dict _OWN_METHODS = {}
+
+
+def _own_methods(cls):
+    return 0
 
 
 # -- compiled policy ops --------------------------------------------------------------------

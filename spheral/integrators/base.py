@@ -653,6 +653,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
             out.append((label, vote, why))
         return tuple(out)
 
+    def _votes_text(self):
+        """The positive votes of the last selection, for error messages."""
+        return "; ".join(f"{label}: {vote!r} ({why})" for label, vote, why in self.last_votes
+                         if vote > 0.0) or "none"
+
     def select_dt(self, dt_min, dt_max, state, derivs):
         """The smallest positive package vote, with multiplier, growth limit and bounds.
 
@@ -700,13 +705,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         if dt < dt_min:
             if not (self._clamp_dt_min or isinstance(limiter, str)):
                 # a package (not the growth limit) asks for less than the smallest dt
-                votes = "; ".join(f"{p.label()}: {vote!r} ({why})" for p, vote, why in
-                                  self._last_votes if vote > 0.0)
                 raise TimeStepError(
                     f"{self.name}: dt = {dt!r} from {limiter.label()} ({reason}) is below "
                     f"dt_min = {dt_min!r}: the solution has blown up, or dt_min is too large "
                     f"(clamp_dt_min=True takes dt_min instead, as Spheral does); the votes: "
-                    f"{votes or 'none'}")
+                    f"{self._votes_text()}")
             dt, limiter, reason = dt_min, "integrator", "dt_min"
         if not (math.isfinite(dt) and dt > 0.0):
             raise TimeStepError(
@@ -730,13 +733,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         self._lands = dt >= remaining
         _, self.dt_limiter, self.dt_reason = self._dt_choice
         if not self._lands and not t + dt > t:
-            votes = "; ".join(f"{p.label()}: {vote!r} ({why})" for p, vote, why in
-                              self._last_votes if vote > 0.0)
             raise TimeStepError(
                 f"{self.name}: dt = {dt!r} from {self.dt_limiter} ({self.dt_reason}) does not "
                 f"advance t = {t!r} in floating point: the solution has blown up or a package "
                 f"votes a vanishing step (dt_min = {self._dt_min!r}); the votes: "
-                f"{votes or 'none'}")
+                f"{self._votes_text()}")
         return dt
 
     def dt_check_rejects(self, max_time, state, derivs, dt):
