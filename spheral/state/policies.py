@@ -415,17 +415,29 @@ _COMPILED_KINDS = {}
 _OP_METHODS = ("update", "update_as_increment", "_increment", "_derivative", "derivative_keys",
                "_replace", "_replacement", "replacement_key", "independent", "clone_per_field",
                "_fused", "_raise", "_method")
-# the modules whose definitions of those the ops reproduce
-_OP_MODULES = (__name__, "spheral.physics.hydro.policies")
+# the modules whose definitions of those the ops reproduce (with the classes they register)
+_OP_MODULES = {__name__}
+
+#: ops of spheral._kernels._update for the equation-of-state policies of the hydro
+#: packages, which register their classes (register_compiled_op)
+OP_EOS_PRESSURE = 8
+OP_EOS_SOUND_SPEED = 9
+
+
+def register_compiled_op(cls, op):
+    """Give policy class ``cls`` the compiled op ``op`` of ``State.update`` (for the
+    built-in packages' policies, defined outside this module; subclasses are held to the
+    same rule as the standard family's, see :func:`compiled_kind`)."""
+    if not _COMPILED_KINDS:
+        _init_kinds()
+    _COMPILED_KINDS[cls] = int(op)
+    _OP_MODULES.add(cls.__module__)
 
 
 def _init_kinds():
-    from ..physics.hydro.policies import PressurePolicy, SoundSpeedPolicy
-
     _COMPILED_KINDS.update({
         IncrementState: 1, IncrementBoundedState: 2, PureReplaceState: 3, ReplaceState: 4,
-        PureReplaceBoundedState: 5, ReplaceBoundedState: 6, MaxReplaceState: 7,
-        PressurePolicy: 8, SoundSpeedPolicy: 9})
+        PureReplaceBoundedState: 5, ReplaceBoundedState: 6, MaxReplaceState: 7})
 
 
 def compiled_kind(cls):

@@ -16,7 +16,14 @@ from ...eos import _flat_same, fused_form_of
 from ...errors import MissingDerivativeError, PolicyError
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import INCREMENT_PREFIX, KEY_SEPARATOR
-from ...state.policies import FieldUpdatePolicy, IncrementState, UpdatePolicyBase
+from ...state.policies import (
+    OP_EOS_PRESSURE,
+    OP_EOS_SOUND_SPEED,
+    FieldUpdatePolicy,
+    IncrementState,
+    UpdatePolicyBase,
+    register_compiled_op,
+)
 
 __all__ = ["PressurePolicy", "SoundSpeedPolicy", "SpecificThermalEnergyPolicy", "PairAccelerations"]
 
@@ -122,6 +129,11 @@ class SoundSpeedPolicy(_EOSPolicy):
 
     def _fused(self, form, rho, eps, target):
         return _eos.update_sound_speed(form, eps, target)
+
+
+# State.update evaluates both with the EOS's compiled form, without calling update
+register_compiled_op(PressurePolicy, OP_EOS_PRESSURE)
+register_compiled_op(SoundSpeedPolicy, OP_EOS_SOUND_SPEED)
 
 
 class PairAccelerations:
