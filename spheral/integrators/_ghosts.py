@@ -21,12 +21,24 @@ boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-see
 import time
 
 from ..boundaries._plan import ghost_plan
+from ..boundaries.base import Boundary
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
 
 __all__ = ["GhostsAndConnectivity"]
 
 _perf = time.perf_counter
+
+
+def _positions_its_ghosts(b):
+    """True when ``b.set_ghost_nodes`` already leaves its ghosts where
+    ``b.update_ghost_nodes`` would put them (the base class's: it ends with the same update
+    of every node set), so the protocol's update right after creation can be skipped."""
+    cls = type(b)
+    return (isinstance(b, Boundary)
+            and cls.set_ghost_nodes is Boundary.set_ghost_nodes
+            and cls.update_ghost_nodes is Boundary.update_ghost_nodes
+            and cls._update is Boundary._update)
 
 
 class GhostsAndConnectivity:
@@ -107,7 +119,8 @@ class GhostsAndConnectivity:
                         nl.kernel_extent = 2.0 * nl.kernel_extent
                 for b in boundaries:
                     b.set_ghost_nodes(db)
-                    b.update_ghost_nodes(db)
+                    if not _positions_its_ghosts(b):
+                        b.update_ghost_nodes(db)
                 for b in boundaries:
                     b.set_violation_nodes(db)
             finally:
