@@ -297,7 +297,8 @@ def load_internal(Registry self, dict saved, object field_type):
         if isinstance(v, field_type) or isinstance(v, _np.ndarray):
             dst = _internal(v, field_type)
             old = saved.get(key)
-            if type(old) is not _np.ndarray or old.shape != dst.shape:
+            if old is None or (old.shape if type(old) is _np.ndarray
+                               else _np.shape(old)) != dst.shape:
                 return None
             pairs.append((dst, old))
         elif isinstance(v, _numbers.Number) and key in saved:

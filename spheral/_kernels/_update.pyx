@@ -245,7 +245,7 @@ def apply_compiled(list order, object state, object derivs, double multiplier, d
     """
     cdef Py_ssize_t k, n = len(order)
     cdef str key
-    cdef object policy, saved, kind_obj
+    cdef object policy, saved, kind_obj, d
     cdef double m, tdt
     cdef int kind
     for k in range(n):
@@ -257,6 +257,10 @@ def apply_compiled(list order, object state, object derivs, double multiplier, d
             kind_obj = resolve_kind(type(policy))
             kinds[type(policy)] = kind_obj
         kind = kind_obj
+        if kind != K_PYTHON:
+            d = getattr(policy, "__dict__", None)
+            if d is not None and ("update" in d or "update_as_increment" in d):
+                kind = K_PYTHON           # this object has methods of its own
         if dependent_only and (kind == K_INCREMENT or kind == K_INCREMENT_BOUNDED
                                or (kind == K_PYTHON and policy.independent())):
             # (the EOS and replacement ops are dependent: they keep multiplier and dt)

@@ -22,6 +22,7 @@ import itertools
 import numpy as np
 
 from .._kernels import _ghost_refresh as _gr
+from .._kernels._registry import same_objects
 from ..field import Field, FieldList
 from ..field_names import HydroFieldNames as HFN
 from . import base as _base
@@ -60,6 +61,16 @@ def _form(b):
     if not _class_compilable(type(b)):
         return None
     return b._ghost_form()
+
+
+def _geometry(form):
+    kind, data, R = form
+    geo = (kind, None if R is None else np.asarray(R, dtype=np.float64).tobytes())
+    if kind == "mirror":
+        point, normal = data
+        geo += (np.asarray(point, dtype=np.float64).tobytes(),
+                np.asarray(normal, dtype=np.float64).tobytes())
+    return geo
 
 
 class _Segment:
@@ -154,6 +165,9 @@ class GhostPlan:
                 continue
             if s.hi >= nl.num_nodes or s.lo < nl.n_internal:
                 return None           # stale: the boundary's own methods raise
+            if s.control.size and (int(s.control.min()) < 0
+                                   or int(s.control.max()) >= nl.num_nodes):
+                return None           # controls outside the list: the numpy path handles them
             segments.append(_Segment(form, s))
             used.append(k)
             controls.append(s.control)
@@ -173,7 +187,9 @@ class GhostPlan:
             offset = np.zeros((0, dim))
 
         cache = self._ops
-        used = (id(nl), tuple(used))
+        # the ops depend on the boundaries with segments here and on their geometry (a
+        # boundary may be moved: its plane and operator are part of the key, by value)
+        used = (id(nl), tuple(used), tuple(_geometry(seg.form) for seg in segments))
 
         def make_ops(shape, _segments=segments, _dim=dim, _used=used):
             key = _used + (shape,)
@@ -192,8 +208,9 @@ class GhostPlan:
     def current(self, db, boundaries):
         """True while the boundaries' node sets and the node lists are what it was built for
         (``boundaries`` a tuple)."""
-        return (self.epoch == _base.GHOST_EPOCH[0] and boundaries == self.boundaries
-                and db.node_lists == self.node_lists)
+        return (self.epoch == _base.GHOST_EPOCH[0]
+                and same_objects(boundaries, self.boundaries)
+                and same_objects(db.node_lists, self.node_lists))
 
     def refresh(self, fields, positions_and_H=False):
         """Fill the ghost rows of ``fields`` (first those of every node list's position and
@@ -235,7 +252,8 @@ def ghost_plan(db, boundaries):
             c.plan = None
             return None
         forms.append(f)
-    keep = plan._ops if plan is not None and plan.boundaries == boundaries else None
+    keep = (plan._ops if plan is not None and same_objects(plan.boundaries, boundaries)
+            else None)
     if keep is not None and len(keep) > 256:
         keep = None
     c.plan = plan = GhostPlan(db, boundaries, forms, keep)

@@ -446,7 +446,10 @@ def compiled_kind(cls):
     A class gets the op of the nearest standard class it derives from when none of the
     methods that op reproduces (:data:`_OP_METHODS`) is overridden outside this module:
     a subclass that overrides ``update`` (the damping plugin's ``DampedIncrementState``)
-    keeps running its own code.
+    keeps running its own code, and so does a policy object given its own ``update`` or
+    ``update_as_increment``. State caches the op per class at first use: a method
+    replaced on a class after that is not seen (``State.compiled_ops = False`` calls every
+    policy's methods, for instrumentation).
     """
     if not _COMPILED_KINDS:
         _init_kinds()
@@ -455,6 +458,13 @@ def compiled_kind(cls):
         return 0
     for name in _OP_METHODS:
         owner = next((c for c in cls.__mro__ if name in c.__dict__), None)
-        if owner is not None and owner.__module__ not in _OP_MODULES:
+        if owner is None:
+            continue
+        # the class that holds it, and the function itself (a method replaced on a
+        # standard class from elsewhere is not the standard arithmetic either)
+        fn = owner.__dict__[name]
+        fn_module = getattr(fn, "__module__", owner.__module__)
+        if owner.__module__ not in _OP_MODULES or (
+                callable(fn) and fn_module not in _OP_MODULES):
             return 0
     return _COMPILED_KINDS[base]

@@ -110,7 +110,8 @@ class State(StateBase):
         return keys
 
     def _add_policy(self, key, policy):
-        self._policies.setdefault(key.rpartition(KEY_SEPARATOR)[0], {})[key] = policy
+        name, sep, _ = key.rpartition(KEY_SEPARATOR)
+        self._policies.setdefault(name if sep else key, {})[key] = policy
         self._policy_version += 1
 
     def add_policy(self, key, policy):

@@ -235,3 +235,46 @@ def test_fields_created_later_and_pending_zeros_are_refreshed():
     refresh_ghosts(db, bs, [late])
     assert not late.zero_pending
     assert np.array_equal(late.all_values, np.zeros_like(late.all_values))
+
+
+def test_a_moved_wall_is_mapped_where_it_now_is():
+    """The plan's cached operations follow the boundary's geometry (plane and operator)."""
+    from spheral.boundaries.base import _Plane
+
+    rng = np.random.default_rng(8)
+    copies = []
+    for _ in range(2):
+        nl = _lattice(2, 8, np.random.default_rng(8))
+        db = sph.DataBase([nl])
+        b = ReflectingBoundary(point=(0.0, 0.0), normal=(1.0, 0.0))
+        refresh_ghosts(db, [b])
+        b.plane = _Plane((0.05, 0.0), (1.0, 0.0), "moved")   # the wall moves
+        copies.append((db, nl, b))
+    (db, nl, b), (db2, nl2, b2) = copies
+    refresh_ghosts(db, [b])                       # through the plan
+    b2.reset()
+    nl2.set_ghost_count(0)
+    b2.set_ghost_nodes(db2)
+    b2.update_ghost_nodes(db2)
+    for f in (nl2.position, nl2.H, nl2.velocity):
+        b2.apply_ghost_boundary(f)               # through the boundary's own methods
+    assert nl.position.all_values.tobytes() == nl2.position.all_values.tobytes()
+    del rng
+
+
+class _NegativeControls(ReflectingBoundary):
+    """Selects its controls its own way, counting from the end (-1 is the last node)."""
+
+    def _select(self, nl, extent_factor):
+        return np.array([-1, -2], dtype=np.int64), {}
+
+
+def test_controls_outside_the_node_list_take_the_numpy_path():
+    rng = np.random.default_rng(9)
+    nl = _lattice(1, 8, rng)
+    db = sph.DataBase([nl])
+    b = _NegativeControls(point=(0.0,), normal=(1.0,))
+    refresh_ghosts(db, [b])
+    plan = _plan.ghost_plan(db, [b])
+    assert id(nl) not in plan.node_plans              # no compiled table for that list
+    refresh_ghosts(db, [b], [nl.position, nl.velocity])   # the boundary's own methods

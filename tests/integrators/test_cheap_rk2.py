@@ -175,3 +175,17 @@ def test_wildcard_increments_are_remembered_per_key():
         w = w + h * f_mid
     integ.step(10.0)
     np.testing.assert_allclose(pkg.w.values, w, rtol=1e-14)
+
+
+def test_stored_scalars_and_zero_d_arrays_are_recalled():
+    """load_internal takes a restored 0-d entry back (restart files store it as a float)."""
+    from spheral._kernels._registry import load_internal, save_internal
+    from spheral.field import Field
+
+    derivs = sph.StateDerivatives()
+    derivs.enroll("scale", np.array(2.5))
+    saved = save_internal(derivs, {}, Field)
+    restored = {"scale": float(saved["scale"])}
+    derivs["scale"][...] = 0.0
+    assert load_internal(derivs, restored, Field) == []
+    assert float(derivs["scale"]) == 2.5

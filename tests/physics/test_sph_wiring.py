@@ -109,3 +109,24 @@ def test_initialize_sums_density_and_omega_of_the_current_positions():
     np.add.at(rho, pi, m[pj] * w(r * h_inv[pj], h_inv[pj]))
     np.add.at(rho, pj, m[pi] * w(r * h_inv[pi], h_inv[pi]))
     np.testing.assert_allclose(nodes.mass_density[:], rho[:ni], rtol=1e-12)
+
+
+def test_the_prepared_pair_pass_is_bound_once_per_storage():
+    """Two evaluations on the same storage reuse the bound views; new ghosts rebind."""
+    from spheral import scenes
+
+    integ = scenes.load("sod", n=40).build().integrator
+    integ.step(1e9)
+    hydro = next(p for p in integ.packages if p.label() == "SPH")
+    db = integ.db
+    state = sph.State(db, integ.packages)
+    derivs = sph.StateDerivatives(db, integ.packages)
+    hydro.evaluate_derivatives(0.0, 0.0, db, state, derivs)
+    first = hydro._scratch["hydro pass arrays"]
+    hydro.evaluate_derivatives(0.0, 0.0, db, state, derivs)
+    assert hydro._scratch["hydro pass arrays"] is first
+    integ.step(1e9)                                   # new ghosts and connectivity
+    state = sph.State(db, integ.packages)
+    derivs = sph.StateDerivatives(db, integ.packages)
+    hydro.evaluate_derivatives(0.0, 0.0, db, state, derivs)
+    assert hydro._scratch["hydro pass arrays"] is not first

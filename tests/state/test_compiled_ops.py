@@ -253,3 +253,36 @@ def test_a_policy_that_depends_on_its_own_field_is_a_cycle():
     with pytest.raises(sph.CircularDependencyError, match=r"'q\|gas' \(IncrementState\) "
                        r"depends on \['q'\] \(its own field name 'q'"):
         state.update(derivs, 0.1, 0.0, 0.1)
+
+
+def test_a_policy_object_with_its_own_update_runs_it():
+    """An instance given its own update (a test double) is called, not the compiled op."""
+    state, derivs, q = _problem(lambda: P.IncrementState(), {D + "q": None})
+    policy = state.policy("q|gas")
+    calls = []
+    policy.update = lambda *a: calls.append(a)
+    before = q.values.copy()
+    state.update(derivs, 0.1, 0.0, 0.1)
+    assert len(calls) == 1 and np.array_equal(q.values, before)
+
+
+def test_a_method_replaced_on_a_standard_class_is_not_compiled():
+    class Local(P.IncrementState):
+        pass
+
+    def update(self, key, state, derivs, multiplier, t, dt):
+        state[key].values[...] = -3.0
+
+    Local.update = update          # defined outside spheral, assigned on the class
+    assert compiled_kind(Local) == 0
+
+
+def test_policies_on_keys_without_a_node_list():
+    """A policy on a plain key ("timestep") is filed under that key, as before."""
+    state = sph.State()
+    state.enroll("timestep", 1.0)
+    p = sph.UpdatePolicyBase()
+    state.add_policy("timestep", p)
+    assert state.policy("timestep") is p and "timestep" in state.policies
+    state.remove_policy("timestep")
+    assert state.policy("timestep") is None

@@ -491,14 +491,15 @@ class SPH(Physics):
         ins = self._inputs(lay, state) if lay.single else None
         if ins is not None:
             # one node list: the fields' own storage, found in two calls
-            x, v, H, m, rho, P, cs, omega = ins
-            H = H.reshape(n, D * D)
+            x, v, H_data, m, rho, P, cs, omega = ins
+            H = H_data.reshape(n, D * D)
             if omega is None:
                 omega = self._ones(n)
         else:
             x = lay.gather_fields(sfields(HFN.position))
             v = lay.gather_fields(sfields(HFN.velocity))
-            H = lay.gather_fields(sfields(HFN.H)).reshape(n, D * D)
+            H_data = lay.gather_fields(sfields(HFN.H))
+            H = H_data.reshape(n, D * D)
             m = lay.gather_fields(sfields(HFN.mass))
             rho = lay.gather_fields(sfields(HFN.mass_density))
             P = lay.gather_fields(sfields(HFN.pressure))
@@ -512,18 +513,19 @@ class SPH(Physics):
         n_positive = lists[0].n_internal if lay.single else n
 
         Q = self.Q
-        gradQ = None
+        gradQ = gradQ_data = None
         if Q.needs_gradient:
             from ..viscosity import Q_VELOCITY_GRADIENT
-            gradQ = lay.gather_fields(sfields(Q_VELOCITY_GRADIENT)).reshape(n, D * D)
+            gradQ_data = lay.gather_fields(sfields(Q_VELOCITY_GRADIENT))
+            gradQ = gradQ_data.reshape(n, D * D)
 
         # the pair loop overwrites its outputs (zero=False); the node pass writes only
         # internal nodes of DrhoDt and DxDt (their ghost rows are zeroed)
         rho_sum = xsph_w = xsph_dv = Mc = None
         if lay.single:
             outs = claim_data(self._outputs(lists[0]))
-            DvDt, DepsDt, DvDx, wsum, max_q, DrhoDt, DxDt = outs[:7]
-            DvDx = DvDx.reshape(n, D * D)
+            DvDt, DepsDt, DvDx_data, wsum, max_q, DrhoDt, DxDt = outs[:7]
+            DvDx = DvDx_data.reshape(n, D * D)
             ni = lists[0].n_internal
             DrhoDt[ni:] = 0.0
             DxDt[ni:] = 0.0
@@ -537,8 +539,8 @@ class SPH(Physics):
             DvDt = self._out(lay, dfields(HFN.hydro_acceleration), (n, D), zero=False)
             DepsDt = self._out(lay, dfields(HFN.delta_specific_thermal_energy), (n,),
                                zero=False)
-            DvDx = self._out(lay, dfields(HFN.velocity_gradient), (n, D, D),
-                             zero=False).reshape(n, D * D)
+            DvDx_data = self._out(lay, dfields(HFN.velocity_gradient), (n, D, D), zero=False)
+            DvDx = DvDx_data.reshape(n, D * D)
             wsum = self._out(lay, dfields(HFN.weighted_neighbor_sum), (n,), zero=False)
             max_q = self._out(lay, dfields(HFN.max_viscous_pressure), (n,), zero=False)
             DrhoDt = self._out(lay, dfields(HFN.delta_mass_density), (n,), zero="ghosts")
@@ -555,8 +557,10 @@ class SPH(Physics):
         pacc = pairs.resize(pi.shape[0]) if self.compatible_energy else None
 
         hp = self._hydro_pass(lists[0].n_per_h)
-        arrays = (pi, pj, lay.list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx, wsum,
-                  nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc, gradQ)
+        # the storage behind the views (reshape makes a new view object every time)
+        arrays = (pi, pj, lay.list_id, x, v, H_data, m, rho, P, cs, omega, DvDt, DepsDt,
+                  DvDx_data, wsum, nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc,
+                  gradQ_data)
         bound = self._scratch.get("hydro pass arrays")
         if bound is None or bound[0] is not hp or not _same_objects(bound[1], arrays):
             # new storage (a new layout, other ghost counts, another State): new views
@@ -742,11 +746,12 @@ class SPH(Physics):
         speed and Omega (None without grad-h) of the layout's one node list, or None if
         some entry is missing or not a Field (the general path then says which)."""
         cached = self._scratch.get("input keys")
-        if cached is None or cached[0] is not lay:
+        if cached is None or cached[0] is not lay or cached[2] != self.gradh:
             name = lay.lists[0].name
             names = [HFN.position, HFN.velocity, HFN.H, HFN.mass, HFN.mass_density,
                      HFN.pressure, HFN.sound_speed] + ([HFN.omega_gradh] if self.gradh else [])
-            cached = (lay, operator.itemgetter(*[k + KEY_SEPARATOR + name for k in names]))
+            cached = (lay, operator.itemgetter(*[k + KEY_SEPARATOR + name for k in names]),
+                      self.gradh)
             self._scratch["input keys"] = cached
         try:
             fields = cached[1](state._storage)
