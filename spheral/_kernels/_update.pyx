@@ -104,6 +104,7 @@ def _own_methods(cls):
 import numpy as np
 
 from spheral._kernels import _eos
+from spheral._kernels._sph_nodes import compatible_energy as _compatible_energy
 from spheral._kernels import _policy_ops as _c
 
 cdef enum:
@@ -117,6 +118,7 @@ cdef enum:
     K_MAX_REPLACE = 7
     K_EOS_PRESSURE = 8
     K_EOS_SOUND_SPEED = 9
+    K_COMPATIBLE_ENERGY = 10
 
 
 cdef object _flat_internal(object field):
@@ -138,6 +140,10 @@ cdef bint _compiled(int kind, str key, object policy, object state, object deriv
     cdef double lo = 0.0, hi = 0.0
     cdef bint wildcard, bounded
     cdef Py_ssize_t bad
+    if kind == K_COMPATIBLE_ENERGY:
+        if time_advance_only:
+            return False              # the increment fallback: the policy's own method
+        return _compatible_op(key, policy, state, derivs, m, field_type)
     f = state._storage.get(key)
     if type(f) is not field_type:
         return False
@@ -232,6 +238,49 @@ cdef bint _eos_op(int kind, object f, object nl, dict storage, object field_type
     else:
         bad = _eos.update_sound_speed(form, _flat_internal(eps), _flat_internal(f))
     return bad < 0
+
+
+cdef bint _compatible_op(str key, object policy, object state, object derivs, double m,
+                         object field_type) except -1:
+    # SpecificThermalEnergyPolicy.update for one fluid node list without a conduction
+    # rate: its lookups and checks, the ghost refresh of velocity it asks its package
+    # for, and the compiled pair pass that applies the increment (check, then write)
+    cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh
+    cdef list keys
+    cdef str name, eps_prefix = "specific thermal energy|"
+    cdef Py_ssize_t n_total
+    if not key.endswith("|*"):
+        return False
+    keys = state.keys_with_prefix(eps_prefix)
+    if len(keys) != 1:
+        return False
+    f = state._storage.get(keys[0])
+    pairs = derivs._storage.get("pair-wise accelerations")
+    if type(f) is not field_type or pairs is None or pairs._zero_pending:
+        return False
+    nl = f._node_list
+    name = nl._name
+    if tuple(pairs.node_lists) != (name,):
+        return False
+    vel = state._storage.get("velocity|" + name)
+    mass = state._storage.get("mass|" + name)
+    acc = derivs._storage.get("delta velocity hydro|" + name)
+    rate = derivs._storage.get("delta specific thermal energy|" + name)
+    for x in (vel, mass, acc, rate):
+        if type(x) is not field_type or x._node_list is not nl or x._zero_pending:
+            return False
+    if ("delta specific thermal energy conduction|" + name) in derivs._storage:
+        return False
+    n_total = pairs.offsets[-1]
+    if mass._data.shape[0] != n_total or f._zero_pending:
+        return False
+    refresh = policy._refresh_ghosts
+    if refresh is not None and nl._n_ghost:
+        refresh([vel])
+    out = policy._rate_buffer(n_total)
+    return _compatible_energy(pairs.i, pairs.j, vel._data.shape[1], mass._data, vel._data,
+                              acc._data, rate._data, pairs._values, pairs.local, 0.5 * m, out,
+                              zero=True, eps=f._data[:nl._n_internal], multiplier=m) < 0
 
 
 def apply_compiled(list order, object state, object derivs, double multiplier, double t,

@@ -414,7 +414,7 @@ _COMPILED_KINDS = {}
 # what a class must not override outside this module to keep its compiled op
 _OP_METHODS = ("update", "update_as_increment", "_increment", "_derivative", "derivative_keys",
                "_replace", "_replacement", "replacement_key", "independent", "clone_per_field",
-               "_fused", "_raise", "_method")
+               "_fused", "_raise", "_method", "_require", "_rate_buffer")
 # the modules whose definitions of those the ops reproduce (with the classes they register)
 _OP_MODULES = {__name__}
 
@@ -422,6 +422,8 @@ _OP_MODULES = {__name__}
 #: packages, which register their classes (register_compiled_op)
 OP_EOS_PRESSURE = 8
 OP_EOS_SOUND_SPEED = 9
+#: and for their compatible-energy policy (one node list without conduction)
+OP_COMPATIBLE_ENERGY = 10
 
 
 def register_compiled_op(cls, op):

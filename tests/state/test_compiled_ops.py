@@ -286,3 +286,23 @@ def test_policies_on_keys_without_a_node_list():
     assert state.policy("timestep") is p and "timestep" in state.policies
     state.remove_policy("timestep")
     assert state.policy("timestep") is None
+
+
+@pytest.mark.parametrize("scene,opts", [("noh", {"n": 60}), ("sod", {"n": 60}),
+                                        ("noh", {"geometry": "cylindrical", "n": 10})])
+def test_a_run_with_compiled_ops_is_the_run_with_every_policy_s_methods(scene, opts,
+                                                                         monkeypatch):
+    """Whole runs (compatible energy, EOS, bounded density, ideal H, ghosts) give the same
+    bits with the compiled ops as with every policy's own methods."""
+    from spheral import scenes
+
+    finals = []
+    for compiled in (True, False):
+        monkeypatch.setattr(sph.State, "compiled_ops", compiled)
+        p = scenes.load(scene, **opts).build()
+        for _ in range(25):
+            p.integrator.step(p.goal_time)
+        nl = p.db.node_lists[0]
+        finals.append(b"".join(np.ascontiguousarray(nl.fields[k].values).tobytes()
+                               for k in sorted(nl.fields)))
+    assert finals[0] == finals[1]

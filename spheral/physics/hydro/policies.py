@@ -17,6 +17,7 @@ from ...errors import MissingDerivativeError, PolicyError
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import INCREMENT_PREFIX, KEY_SEPARATOR
 from ...state.policies import (
+    OP_COMPATIBLE_ENERGY,
     OP_EOS_PRESSURE,
     OP_EOS_SOUND_SPEED,
     FieldUpdatePolicy,
@@ -408,3 +409,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     def update_as_increment(self, key, state, derivs, multiplier, t, dt):
         for f in state.fields(HFN.specific_thermal_energy):
             self._increment.update(state.key(f), state, derivs, multiplier, t, dt)
+
+
+# one node list without conduction: State.update runs the compiled pair pass itself
+register_compiled_op(SpecificThermalEnergyPolicy, OP_COMPATIBLE_ENERGY)
