@@ -393,7 +393,6 @@ class SmoothingScale(Physics):
         self._dH = {}
         self._newH = {}
         self._moment = {}
-        self._lay = None               # (connectivity map, node counts, Layout) of the last call
         self._moment_buffer = None     # flat zeroth moments, reused across calls
 
     def label(self):
@@ -441,14 +440,9 @@ class SmoothingScale(Physics):
 
     def _layout(self, db):
         """The flat numbering for ``db.connectivity_map``, rebuilt when the map or sizes change."""
-        from .hydro._layout import Layout
+        from .hydro._layout import layout_of
 
-        cm = db.connectivity_map
-        sizes = tuple((id(nl), nl.num_nodes) for nl in db.fluid_node_lists)
-        cached = self._lay
-        if cached is None or cached[0] is not cm or cached[1] != sizes or cached[2].db is not db:
-            self._lay = cached = (cm, sizes, Layout(db, cm))
-        return cached[2]
+        return layout_of(db, db.connectivity_map)
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         if self.method == "fixed":

@@ -12,7 +12,7 @@ import numpy as np
 from ...errors import PhysicsError
 from ...nodes import FluidNodeList
 
-__all__ = ["Layout"]
+__all__ = ["Layout", "layout_of"]
 
 # node-list ids per flat node, read-only and shared by every Layout of the same list sizes:
 # the connectivity map (hence the Layout) is rebuilt every step, the sizes seldom change,
@@ -113,3 +113,24 @@ class Layout:
         """``(k, node_list, start, n_internal)`` for each fluid node list."""
         for k, nl in enumerate(self.lists):
             yield k, nl, int(self.offsets[k]), nl.n_internal
+
+
+# the last layouts, shared by the packages that number the same map (the hydro and
+# smoothing-scale passes of one step): (map, database, sizes, Layout). Two are kept (two
+# problems stepped in turn), not more: a layout holds its map, whose pairs are large.
+_LAYOUTS = []
+_LAYOUTS_KEPT = 2
+
+
+def layout_of(db, cm):
+    """The Layout of ``db`` for ``cm``, shared while the map, the database and the node
+    counts are the same (every package numbering that map gets the same object)."""
+    sizes = tuple(nl.num_nodes for nl in db.fluid_node_lists)
+    for entry in _LAYOUTS:
+        if entry[0] is cm and entry[1] is db and entry[2] == sizes:
+            return entry[3]
+    lay = Layout(db, cm)
+    if len(_LAYOUTS) >= _LAYOUTS_KEPT:
+        del _LAYOUTS[0]
+    _LAYOUTS.append((cm, db, sizes, lay))
+    return lay

@@ -45,7 +45,7 @@ from ...boundaries._plan import refresh_ghosts
 from ..._kernels import _ghost_pairs, _sph
 from ..._kernels._registry import claim_data, field_data
 from ..._kernels._registry import same_objects as _same_objects
-from ._layout import Layout
+from ._layout import layout_of
 from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
 
 __all__ = ["SPH", "DENSITY_UPDATES"]
@@ -733,13 +733,9 @@ class SPH(Physics):
         return arr
 
     def _layout(self, db, cm):
-        """The flat numbering for ``cm``, kept while the map, the database and the node
-        counts are the same (its node-list ids are a pass over every node)."""
-        sizes = tuple((id(nl), nl.num_nodes) for nl in db.fluid_node_lists)
-        cached = getattr(self, "_lay", None)
-        if cached is None or cached[0] is not cm or cached[1] != sizes or cached[2].db is not db:
-            self._lay = cached = (cm, sizes, Layout(db, cm))
-        return cached[2]
+        """The flat numbering for ``cm``, shared with the other packages of the step and
+        kept while the map, the database and the node counts are the same."""
+        return layout_of(db, cm)
 
     def _inputs(self, lay, state):
         """The storage of the state's position, velocity, H, mass, density, pressure, sound
