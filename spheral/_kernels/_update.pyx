@@ -104,7 +104,7 @@ def _own_methods(cls):
 import numpy as np
 
 from spheral._kernels import _eos
-from spheral._kernels._sph_nodes import compatible_energy as _compatible_energy
+from spheral._kernels import _sph
 from spheral._kernels import _policy_ops as _c
 
 cdef enum:
@@ -278,7 +278,8 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     if refresh is not None and nl._n_ghost:
         refresh([vel])
     out = policy._rate_buffer(n_total)
-    return _compatible_energy(pairs.i, pairs.j, vel._data.shape[1], mass._data, vel._data,
+    # looked up on _sph at each call, where the benchmarks time it as the energy pass
+    return _sph.compatible_energy(pairs.i, pairs.j, vel._data.shape[1], mass._data, vel._data,
                               acc._data, rate._data, pairs._values, pairs.local, 0.5 * m, out,
                               zero=True, eps=f._data[:nl._n_internal], multiplier=m) < 0
 
