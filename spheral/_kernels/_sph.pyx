@@ -65,10 +65,10 @@ from spheral._kernels import _sph_density, _sph_hydro
 from spheral._kernels._sph_hydro import cpu_has_avx2
 from spheral._kernels._sph_gradient import velocity_gradient
 from spheral._kernels._sph_conduction import conduction
-from spheral._kernels._sph_nodes import compatible_energy, finish_nodes
+from spheral._kernels._sph_nodes import FinishPass, compatible_energy, finish_nodes
 
 __all__ = ["density_sum", "density_nodes", "zeroth_moment_sum", "kernel_values", "sph_pairs",
-           "HydroPass", "run_hydro_pass",
+           "HydroPass", "run_hydro_pass", "FinishPass",
            "finish_nodes", "compatible_energy", "velocity_gradient", "conduction", "select_simd"]
 
 # the passes that have an AVX2 build: module -> the names this module takes from it

@@ -145,12 +145,99 @@ def finish_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, bint correc
     vote is bit for bit the formula's value at the node named; where two nodes' votes
     differ by a rounding error the one named may be either.
     """
+    cdef FinishPass fp = FinishPass(dim=dim, w0=w0, correct_gradient=correct_gradient,
+                                    min_neighbors=min_neighbors, xsph=xsph,
+                                    add_self_density=add_self_density, cfl=cfl)
+    fp.bind(v, H, m, rho, cs, nneigh, DvDx, DrhoDt, DxDt, DvDt, max_q, Mc=Mc,
+            xsph_dv=xsph_dv, xsph_w=xsph_w, rho_sum=rho_sum)
+    _finish(fp, start, n, dt_out, arg_out)
+
+
+cdef class FinishPass:
+    """The per-node completion of the hydro pass (``finish_nodes``) with its arguments
+    prepared: options once, arrays when their storage changes (:meth:`bind`); ``run``
+    per node list and evaluation. ``Mc``, ``xsph_dv``/``xsph_w`` and ``rho_sum`` are None
+    when their feature is off."""
+
+    cdef int dim
+    cdef double w0, min_neighbors, cfl
+    cdef bint correct_gradient, xsph, add_self_density, bound
+    cdef const double[:, ::1] v, H, Mc, xsph_dv, DvDt
+    cdef const double[::1] m, rho, cs, nneigh, xsph_w, max_q
+    cdef double[:, ::1] DvDx, DxDt
+    cdef double[::1] DrhoDt, rho_sum
+    cdef object _none1, _none2, _noneD
+
+    def __init__(self, *, int dim, double w0, bint correct_gradient, double min_neighbors,
+                 bint xsph, bint add_self_density, double cfl):
+        import numpy as np
+        self.dim = dim
+        self.w0 = w0
+        self.correct_gradient = correct_gradient
+        self.min_neighbors = min_neighbors
+        self.xsph = xsph
+        self.add_self_density = add_self_density
+        self.cfl = cfl
+        self.bound = False
+        self._none1 = np.zeros(0)
+        self._none2 = np.zeros((0, dim * dim))
+        self._noneD = np.zeros((0, dim))
+
+    def options(self):
+        """The options as a tuple (what a package compares to know they changed)."""
+        return (self.dim, self.w0, self.correct_gradient, self.min_neighbors, self.xsph,
+                self.add_self_density, self.cfl)
+
+    def bind(self, v, H, m, rho, cs, nneigh, DvDx, DrhoDt, DxDt, DvDt, max_q, *, Mc=None,
+             xsph_dv=None, xsph_w=None, rho_sum=None):
+        """Take typed views of the arrays (``H``, ``DvDx`` and ``Mc`` as ``(n, dim*dim)``)."""
+        if (self.correct_gradient and Mc is None or self.xsph and (xsph_dv is None or
+                                                                  xsph_w is None)
+                or self.add_self_density and rho_sum is None):
+            self.bound = False
+            raise ValueError("FinishPass.bind: an array of a feature that is on is missing")
+        self.v = v
+        self.H = H
+        self.m = m
+        self.rho = rho
+        self.cs = cs
+        self.nneigh = nneigh
+        self.DvDx = DvDx
+        self.DrhoDt = DrhoDt
+        self.DxDt = DxDt
+        self.DvDt = DvDt
+        self.max_q = max_q
+        self.Mc = Mc if Mc is not None else self._none2
+        self.xsph_dv = xsph_dv if xsph_dv is not None else self._noneD
+        self.xsph_w = xsph_w if xsph_w is not None else self._none1
+        self.rho_sum = rho_sum if rho_sum is not None else self._none1
+        self.bound = True
+
+    def run(self, Py_ssize_t start, Py_ssize_t n, double[::1] dt_out, int64_t[::1] arg_out):
+        """The per-node completion of internal nodes ``start .. start+n-1`` (``finish_nodes``
+        documents it)."""
+        if not self.bound:
+            raise ValueError("FinishPass.run: bind the arrays first")
+        _finish(self, start, n, dt_out, arg_out)
+
+
+cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_out,
+                 int64_t[::1] arg_out) except -1:
+    cdef int dim = p.dim
+    cdef double w0 = p.w0, min_neighbors = p.min_neighbors, cfl = p.cfl
+    cdef bint correct_gradient = p.correct_gradient, xsph = p.xsph
+    cdef bint add_self_density = p.add_self_density
+    cdef const double[:, ::1] v = p.v, H = p.H, Mc = p.Mc, xsph_dv = p.xsph_dv, DvDt = p.DvDt
+    cdef const double[::1] m = p.m, rho = p.rho, cs = p.cs, nneigh = p.nneigh
+    cdef const double[::1] xsph_w = p.xsph_w, max_q = p.max_q
+    cdef double[:, ::1] DvDx = p.DvDx, DxDt = p.DxDt
+    cdef double[::1] DrhoDt = p.DrhoDt, rho_sum = p.rho_sum
     cdef Py_ssize_t total = start + n
     cdef Py_ssize_t DD = dim * dim
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.finish_nodes: dim must be 1, 2 or 3, got {dim}")
     if n <= 0:
-        return
+        return 0
     if start < 0:
         raise ValueError(f"_sph.finish_nodes: start must be >= 0, got {start}")
     for name, arr in (("v", v), ("DxDt", DxDt), ("DvDt", DvDt)):
@@ -189,6 +276,7 @@ def finish_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, bint correc
                          &H[0, 0], &m[0], &rho[0], &cs[0], &nneigh[0], pM, &DvDx[0, 0],
                          &DrhoDt[0], &DxDt[0, 0], xsph, pxv, pxw, prs, add_self_density,
                          &DvDt[0, 0], &max_q[0], cfl, &dt_out[0], &arg_out[0])
+    return 0
 
 
 cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,

@@ -250,6 +250,21 @@ def test_finish_nodes_matches_reference(dim, xsph):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
     assert np.array_equal(where, ref[5])
     assert np.array_equal(DvDx_out[:start], DvDx[:start]) and np.all(DrhoDt[:start] == 0.0)
+    # the prepared pass (what SPH runs): the same bits as the entry point, and run again on
+    # the bound views it reads their current values
+    fp = _sph.FinishPass(dim=D, w0=w0, correct_gradient=True, min_neighbors=float(2 ** D),
+                         xsph=xsph, add_self_density=True, cfl=cfl)
+    DrhoDt2, DxDt2 = np.zeros(n), np.zeros((n, D))
+    DvDx2, rho_sum2 = DvDx.copy(), rho_sum.copy()
+    votes2, where2 = np.full(4, np.inf), np.full(4, -1, dtype=np.int64)
+    fp.bind(v, H, m, rho, cs, nneigh, DvDx2, DrhoDt2, DxDt2, DvDt, max_q, Mc=Mc,
+            xsph_dv=xdv if xsph else None, xsph_w=xw if xsph else None, rho_sum=rho_sum2)
+    fp.run(start, cnt, votes2, where2)
+    for a, b in ((DvDx2, DvDx_out), (DrhoDt2, DrhoDt), (DxDt2, DxDt), (rho_sum2, rho_sum_out),
+                 (votes2, votes), (where2, where)):
+        assert a.tobytes() == b.tobytes()
+    with pytest.raises(ValueError, match="missing"):
+        fp.bind(v, H, m, rho, cs, nneigh, DvDx2, DrhoDt2, DxDt2, DvDt, max_q, rho_sum=rho_sum2)
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])

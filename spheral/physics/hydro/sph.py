@@ -588,16 +588,15 @@ class SPH(Physics):
 
         votes = np.full(4, np.inf)
         where = np.full(4, -1, dtype=np.int64)
-        none_rows = self._buffer("none rows", (0, D * D))
-        none = self._buffer("none", (0,))
+        fp = self._finish_pass(D)
+        arrays = arrays + (DrhoDt, DxDt)
+        bound = self._scratch.get("finish pass arrays")
+        if bound is None or bound[0] is not fp or not _same_objects(bound[1], arrays):
+            fp.bind(v, H, m, rho, cs, nneigh, DvDx, DrhoDt, DxDt, DvDt, max_q, Mc=Mc,
+                    xsph_dv=xsph_dv, xsph_w=xsph_w, rho_sum=rho_sum)
+            self._scratch["finish pass arrays"] = (fp, arrays)
         for k, nl, s, ni in lay.segments():
-            _sph.finish_nodes(s, ni, D, self.w0, self.correct_velocity_gradient, float(2 ** D),
-                              v, H, m, rho, cs, nneigh, none_rows if Mc is None else Mc, DvDx,
-                              DrhoDt, DxDt, self.xsph,
-                              self._buffer("dummy3", (1, D)) if xsph_dv is None else xsph_dv,
-                              none if xsph_w is None else xsph_w,
-                              none if rho_sum is None else rho_sum,
-                              self.density_update == "sum", DvDt, max_q, self.cfl, votes, where)
+            fp.run(s, ni, votes, where)
         self._votes = (votes, where, lay.offsets.copy(), lay.names)
 
         if not lay.single:
@@ -775,6 +774,18 @@ class SPH(Physics):
             cached = (key, tuple(self._fields[(k, nl.name)] for k in names))
             self._scratch["output fields"] = cached
         return cached[1]
+
+    def _finish_pass(self, D):
+        """The prepared per-node completion (``_sph.FinishPass``) of the current options."""
+        options = (D, self.w0, self.correct_velocity_gradient, float(2 ** D), self.xsph,
+                   self.density_update == "sum", self.cfl)
+        fp = self._scratch.get("finish pass")
+        if fp is None or fp.options() != options:
+            fp = self._scratch["finish pass"] = _sph.FinishPass(
+                dim=D, w0=self.w0, correct_gradient=self.correct_velocity_gradient,
+                min_neighbors=float(2 ** D), xsph=self.xsph,
+                add_self_density=self.density_update == "sum", cfl=self.cfl)
+        return fp
 
     def _hydro_pass(self, n_per_h):
         """The prepared pair pass (``_sph.HydroPass``) of the current options, kept while
