@@ -16,10 +16,12 @@ _WILDCARD_SUFFIX = KEY_SEPARATOR + WILDCARD
 # policy class -> its compiled op in State.update (0: its own methods); see compiled_kind
 _KINDS = {}
 
-# update orders by policy_signature (registered keys, policy identities): a few kept, the
-# policies alive with them
+# update orders by policy_signature (registered keys, policy identities), the policies
+# alive with them. One is kept: the policies hold their packages and through them a
+# problem's fields, so a kept order of an earlier problem (a parameter sweep) would keep
+# that problem in memory; two problems stepped in turn resolve their orders every step.
 _ORDERS = {}
-_ORDERS_KEPT = 8
+_ORDERS_KEPT = 1
 # id(order) -> (order, its overwritten_keys)
 _OVERWRITTEN = {}
 

@@ -306,3 +306,22 @@ def test_a_run_with_compiled_ops_is_the_run_with_every_policy_s_methods(scene, o
         finals.append(b"".join(np.ascontiguousarray(nl.fields[k].values).tobytes()
                                for k in sorted(nl.fields)))
     assert finals[0] == finals[1]
+
+
+def test_kept_plans_do_not_keep_an_earlier_problem_alive():
+    """A parameter sweep: once the next problem has stepped, nothing the plans keep (update
+    orders, layouts, ghost plans) holds the previous problem's DataBase."""
+    import gc
+    import weakref
+
+    from spheral import scenes
+
+    p = scenes.load("noh", n=30).build()
+    p.integrator.step(p.goal_time)
+    gone = weakref.ref(p.db)
+    del p
+    q = scenes.load("noh", n=31).build()
+    for _ in range(3):
+        q.integrator.step(q.goal_time)
+    gc.collect()
+    assert gone() is None
