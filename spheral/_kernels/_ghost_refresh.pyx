@@ -165,17 +165,18 @@ cdef bint _refresh_one(object arr, NodePlan p, ShapeOps ops) except -1:
     return True
 
 
-def refresh(dict plans, fields, type field_type, str position_name):
-    """Fill the ghost rows of ``fields`` (an iterable of Fields, other entries skipped).
+def refresh(dict plans, fields, type field_type, type field_list_type, str position_name):
+    """Fill the ghost rows of ``fields`` (an iterable of Fields and FieldLists, other
+    entries skipped).
 
     Parameters
     ----------
     plans : dict
         ``id(node_list)`` -> :class:`NodePlan`.
     fields : iterable
-        Fields (other objects are skipped); each is refreshed once.
-    field_type : type
-        :class:`spheral.Field` (entries of other types are skipped).
+        Fields and FieldLists (other objects are skipped); each Field is refreshed once.
+    field_type, field_list_type : type
+        :class:`spheral.Field` and :class:`spheral.FieldList`.
     position_name : str
         The name of the position fields (mapped by the affine map).
 
@@ -187,39 +188,47 @@ def refresh(dict plans, fields, type field_type, str position_name):
     """
     cdef list left = []
     cdef set seen = set()
+    cdef object entry, f
+    for entry in fields:
+        if isinstance(entry, field_type):
+            _refresh_field(entry, plans, position_name, seen, left)
+        elif isinstance(entry, field_list_type):
+            for f in entry._fields:
+                _refresh_field(f, plans, position_name, seen, left)
+    return left
+
+
+cdef int _refresh_field(object f, dict plans, str position_name, set seen,
+                        list left) except -1:
     cdef NodePlan p
     cdef ShapeOps ops
-    cdef object nl, arr, shape
-    for f in fields:
-        if not isinstance(f, field_type):
-            continue
-        if id(f) in seen:
-            continue
-        seen.add(id(f))
-        nl = f._node_list
-        p = plans.get(id(nl))
-        if p is None or p.node_list is not nl:
-            left.append(f)
-            continue
-        if nl._n_internal != p.n_internal or nl._n_internal + nl._n_ghost != p.num_nodes:
-            left.append(f)
-            continue
-        if p.seg.shape[0] <= 1:
-            continue            # no ghost rows on this list
-        if f._zero_pending:
-            f._zeroed()
-        arr = f._data
-        if f._name == position_name:
-            ops = p.positions
-        else:
-            shape = f._shape
-            ops = p.shapes.get(shape)
-            if ops is None:
-                ops = p.make_ops(shape)
-                p.shapes[shape] = ops
-        if not _refresh_one(arr, p, ops):
-            left.append(f)
-    return left
+    cdef object nl, shape
+    if id(f) in seen:
+        return 0
+    seen.add(id(f))
+    nl = f._node_list
+    p = plans.get(id(nl))
+    if p is None or p.node_list is not nl:
+        left.append(f)
+        return 0
+    if nl._n_internal != p.n_internal or nl._n_internal + nl._n_ghost != p.num_nodes:
+        left.append(f)
+        return 0
+    if p.seg.shape[0] <= 1:
+        return 0            # no ghost rows on this list
+    if f._zero_pending:
+        f._zeroed()
+    if f._name == position_name:
+        ops = p.positions
+    else:
+        shape = f._shape
+        ops = p.shapes.get(shape)
+        if ops is None:
+            ops = p.make_ops(shape)
+            p.shapes[shape] = ops
+    if not _refresh_one(f._data, p, ops):
+        left.append(f)
+    return 0
 
 
 def resize_ghost_rows(list refs, Py_ssize_t n_total):

@@ -73,24 +73,16 @@ def _geometry(form):
     return geo
 
 
-class _Segment:
-    __slots__ = ("form", "sets")
-
-    def __init__(self, form, sets):
-        self.form = form
-        self.sets = sets
-
-
 def _shape_ops(segments, shape, dim, position):
-    """The per-segment operations for values of ``shape`` (or positions)."""
+    """The per-segment operations for values of ``shape`` (or positions); ``segments``
+    holds the ghost form of each segment's boundary."""
     shape = tuple(shape)
     nseg = len(segments)
     ncomp = dim if position else int(np.prod(shape, dtype=np.int64))
     width = max(ncomp, dim * dim, 2 * dim, 1)
     op = np.full(nseg, _COPY, dtype=np.intc)
     coef = np.zeros((nseg, width))
-    for k, seg in enumerate(segments):
-        kind, data, R = seg.form
+    for k, (kind, data, R) in enumerate(segments):
         if position:
             if kind == "mirror":
                 point, normal = data
@@ -168,7 +160,7 @@ class GhostPlan:
             if s.control.size and (int(s.control.min()) < 0
                                    or int(s.control.max()) >= nl.num_nodes):
                 return None           # controls outside the list: the numpy path handles them
-            segments.append(_Segment(form, s))
+            segments.append(form)
             used.append(k)
             controls.append(s.control)
             ghosts.append(s.ghost)
@@ -189,7 +181,7 @@ class GhostPlan:
         cache = self._ops
         # the ops depend on the boundaries with segments here and on their geometry (a
         # boundary may be moved: its plane and operator are part of the key, by value)
-        used = (id(nl), tuple(used), tuple(_geometry(seg.form) for seg in segments))
+        used = (id(nl), tuple(used), tuple(_geometry(form) for form in segments))
 
         def make_ops(shape, _segments=segments, _dim=dim, _used=used):
             key = _used + (shape,)
@@ -218,7 +210,7 @@ class GhostPlan:
         methods."""
         if positions_and_H:
             fields = itertools.chain(self.own_fields, fields)
-        return _gr.refresh(self.node_plans, fields, Field, HFN.position)
+        return _gr.refresh(self.node_plans, fields, Field, FieldList, HFN.position)
 
 
 class _Cache:
@@ -272,7 +264,8 @@ def _expand(fields):
 
 def refresh_fields(db, boundaries, fields, positions_and_H=False):
     """Fill the ghost rows of ``fields`` (Fields, FieldLists, or the values of a State's
-    storage, whose other entries are skipped) through ``boundaries``.
+    storage, whose other entries are skipped) through ``boundaries``: the refresh of the
+    integrators (with ``positions_and_H``) and of the packages.
 
     One compiled call when every boundary has a compiled form; otherwise, for each boundary
     in order, ``update_ghost_nodes(db)`` (with ``positions_and_H``) and
@@ -293,7 +286,7 @@ def refresh_fields(db, boundaries, fields, positions_and_H=False):
             for f in fields:
                 b.apply_ghost_boundary(f)
         return None
-    left = plan.refresh(_expand(fields), positions_and_H)
+    left = plan.refresh(fields, positions_and_H)
     for b in plan.boundaries if left else ():
         if positions_and_H:
             b.update_ghost_nodes(db)

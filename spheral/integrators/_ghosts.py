@@ -20,10 +20,11 @@ boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-see
 
 import time
 
-from ..boundaries._plan import ghost_plan
+from ..boundaries._plan import refresh_fields
 from ..boundaries.base import Boundary
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
+from ._hooks import eos_floor
 
 __all__ = ["GhostsAndConnectivity"]
 
@@ -73,10 +74,8 @@ class GhostsAndConnectivity:
         self.require_connectivity = rc or rg or ro or ri
         self._boundaries = tuple(self.unique_boundary_conditions())
         # whether some equation of state has a floor for the thermal energy (_check_domain)
-        self._eos_floors = any(
-            getattr(getattr(nl, "eos", None), "specific_thermal_energy_floor", None)
-            is not None and nl.eos.specific_thermal_energy_floor() is not None
-            for nl in self.db.fluid_node_lists)
+        self._eos_floors = any(eos_floor(nl.eos) is not None
+                               for nl in self.db.fluid_node_lists)
 
     def _connectivity_options(self):
         return (self.require_ghost_connectivity, self.require_overlap_connectivity,
@@ -177,24 +176,10 @@ class GhostsAndConnectivity:
         t0 = _perf()
         db = self.db
         self._where = ("apply_ghost_boundaries", None)
-        plan = ghost_plan(db, boundaries)
-        if plan is None:
-            fields = state.all_fields()
-            for b in boundaries:
-                b.update_ghost_nodes(db)
-                for f in fields:
-                    b.apply_ghost_boundary(f)
-            finalizers = boundaries
-        else:
-            # one compiled pass over every field (spheral.boundaries._plan); what it
-            # cannot take goes through the boundaries' own methods
-            left = plan.refresh(state._storage.values(), positions_and_H=True)
-            if left:
-                for b in boundaries:
-                    b.update_ghost_nodes(db)
-                    for f in left:
-                        b.apply_ghost_boundary(f)
-            finalizers = plan.finalizers
+        # one compiled pass over every field where the boundaries allow it
+        # (spheral.boundaries._plan), else each boundary's own methods
+        plan = refresh_fields(db, boundaries, state._storage.values(), positions_and_H=True)
+        finalizers = plan.finalizers if plan is not None else boundaries
         for p in self._ghost_hooks:
             self._where = ("apply_ghost_boundaries", p)
             p.apply_ghost_boundaries(state, derivs)

@@ -25,6 +25,12 @@ _EPS = HFN.specific_thermal_energy + KEY_SEPARATOR
 _TINY = 5e-324      # the smallest positive double: rho < it means rho <= 0
 
 
+def eos_floor(eos):
+    """The thermal-energy floor of ``eos`` (``specific_thermal_energy_floor()``), or None."""
+    floor = getattr(eos, "specific_thermal_energy_floor", None)
+    return None if floor is None else floor()
+
+
 def _domain_error(field, nl, lo, hi, wanted):
     v = field.values
     bad = np.flatnonzero(~((v >= lo) & (v <= hi)))
@@ -136,8 +142,7 @@ class PackageHooks:
                 continue
             domain = getattr(eos, "specific_thermal_energy_domain", None)
             lo, hi = domain() if domain is not None else (-np.inf, np.inf)
-            floor = getattr(eos, "specific_thermal_energy_floor", None)
-            floor = floor() if floor is not None else None
+            floor = eos_floor(eos)
             v = eps.values
             if floor is not None:
                 below = v < floor
@@ -146,10 +151,8 @@ class PackageHooks:
                     v[below] = floor
                     self.stats["domain_clamps"] += n_below
                 lo = max(lo, floor)
-            if lo == -np.inf and hi == np.inf:
-                continue
-            if tol is None:
-                continue            # only the floor (no domain check)
+            if tol is None or (lo == -np.inf and hi == np.inf):
+                continue            # the floor only, or no domain to hold to
             clamped, bad = _ops.clamp_to_domain(v, lo, hi, tol)
             if bad >= 0:
                 _domain_error(eps, nl, lo, hi,
