@@ -65,6 +65,7 @@ from ._plugin_registry import (
 
 __all__ = [
     "origin",
+    "creation_failure",
     "GROUPS",
     "AUTOLOAD_ENV",
     "PluginInfo",
@@ -217,6 +218,13 @@ def origin(obj):
     return "; ".join(
         f"entry point {r.name!r} in group {r.group!r} (distribution {r.distribution!r}"
         f"{' ' + r.version if r.version else ''})" for r in rows)
+
+
+def creation_failure(what, obj, exc):
+    """The message for a plugin object ``obj`` whose construction raised ``exc``:
+    ``what`` (e.g. ``"scene 'tube'"``), where ``obj`` comes from (:func:`origin`) and the
+    exception."""
+    return f"{what} ({origin(obj)}) raised {type(exc).__name__} while being created: {exc}"
 
 
 def clashes(group=None):

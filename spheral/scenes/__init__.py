@@ -80,8 +80,7 @@ def instantiate(obj, name, options):
         # a plugin's constructor: name it, and where it comes from
         from .. import plugins
 
-        raise SceneError(f"scene {name!r} ({plugins.origin(obj)}) raised "
-                         f"{type(exc).__name__} while being created: {exc}") from exc
+        raise SceneError(plugins.creation_failure(f"scene {name!r}", obj, exc)) from exc
     if not isinstance(scene, Scene):
         raise SceneError(f"scene {name!r}: its factory returned a {type(scene).__name__}, "
                          "expected a spheral.scenes.Scene")

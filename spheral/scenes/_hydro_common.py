@@ -74,8 +74,7 @@ def make_integrator(name, db, packages, **controls):
     except SpheralError:
         raise
     except Exception as exc:
-        raise SceneError(f"integrator {name!r} ({plugins.origin(cls)}) raised "
-                         f"{type(exc).__name__} while being created: {exc}") from exc
+        raise SceneError(plugins.creation_failure(f"integrator {name!r}", cls, exc)) from exc
 
 
 def reflecting(point, normal):

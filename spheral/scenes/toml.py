@@ -192,8 +192,7 @@ def _construct(src, where, cls, kwargs, dim=None, db=None, key=None):
     except Exception as exc:
         from .. import plugins
 
-        raise src.error(where, f"{cls.__name__} ({plugins.origin(cls)}) raised "
-                        f"{type(exc).__name__} while being created: {exc}", key=key) from exc
+        raise src.error(where, plugins.creation_failure(cls.__name__, cls, exc), key=key) from exc
 
 
 def _module_class(src, where, module_name, type_name, key="type"):
