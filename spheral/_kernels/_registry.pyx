@@ -78,9 +78,9 @@ cdef class Registry:
 # shape or node list, a first snapshot that must clone), is handed back to StateBase, which
 # treats it as it always did.
 
-from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE, PyBUF_SIMPLE,
+from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE,
                              PyBuffer_Release, PyObject_GetBuffer)
-from libc.string cimport memcpy
+from libc.string cimport memcpy, memset
 
 
 cdef bint _copy_buffer(object dst, object src) except -1:
@@ -202,7 +202,6 @@ def assign_entries(Registry self, dict theirs, object ghosts_only, object field_
 
 
 # -- enrolment and zeroing ------------------------------------------------------------------
-from libc.string cimport memset
 
 
 def enroll_fields(Registry self, fields, dict node_lists):

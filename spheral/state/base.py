@@ -90,9 +90,6 @@ class StateBase(Registry):
         return name, nl
 
     # -- enrolment ----------------------------------------------------------------------
-    def _enroll_field(self, field):
-        return enroll_fields(self, (field,), self._node_lists)[0]
-
     def enroll(self, obj, value=None):
         """Enrol a Field, every Field of a FieldList, or ``value`` under the string key ``obj``.
 
