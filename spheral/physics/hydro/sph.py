@@ -27,8 +27,6 @@ The artificial viscosity runs as a pre-subpackage and the smoothing-scale update
 post-subpackage.
 """
 
-import operator
-
 import numpy as np
 
 from ...eos import fused_form_of
@@ -44,7 +42,7 @@ from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
 from ...boundaries._plan import refresh_ghosts
 from ..._kernels import _ghost_pairs, _sph
 from ..._kernels._registry import claim_data, field_data
-from ..._kernels._registry import same_objects as _same_objects
+from . import _passes
 from ._layout import layout_of
 from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
 
@@ -488,7 +486,7 @@ class SPH(Physics):
         def dfields(name):
             return [self._fields[(name, nl.name)] for nl in lists]
 
-        ins = self._inputs(lay, state) if lay.single else None
+        ins = _passes.state_inputs(self._scratch, lay, state, self.gradh) if lay.single else None
         if ins is not None:
             # one node list: the fields' own storage, found in two calls
             x, v, H_data, m, rho, P, cs, omega = ins
@@ -523,7 +521,8 @@ class SPH(Physics):
         # internal nodes of DrhoDt and DxDt (their ghost rows are zeroed)
         rho_sum = xsph_w = xsph_dv = Mc = None
         if lay.single:
-            outs = claim_data(self._outputs(lists[0]))
+            outs = claim_data(_passes.package_outputs(self._scratch, self._fields, lists[0],
+                                                      self.density_update, self.xsph))
             DvDt, DepsDt, DvDx_data, wsum, max_q, DrhoDt, DxDt = outs[:7]
             DvDx = DvDx_data.reshape(n, D * D)
             ni = lists[0].n_internal
@@ -556,14 +555,15 @@ class SPH(Physics):
         pairs = self._pairs
         pacc = pairs.resize(pi.shape[0]) if self.compatible_energy else None
 
-        hp = self._hydro_pass(lists[0].n_per_h)
+        n_per_h = lists[0].n_per_h
+        hp = _passes.hydro_pass(self._scratch, self.kernel, self.Q, self.epsilon_tensile,
+                                self.n_tensile, self._w_at(1.0 / n_per_h), self.xsph,
+                                self.compatible_energy, n_per_h)
         # the storage behind the views (reshape makes a new view object every time)
         arrays = (pi, pj, lay.list_id, x, v, H_data, m, rho, P, cs, omega, DvDt, DepsDt,
                   DvDx_data, wsum, nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc,
                   gradQ_data)
-        bound = self._scratch.get("hydro pass arrays")
-        if bound is None or bound[0] is not hp or not _same_objects(bound[1], arrays):
-            # new storage (a new layout, other ghost counts, another State): new views
+        if not _passes.is_bound(self._scratch, "hydro pass arrays", hp, arrays):
             hp.bind(pi, pj, lay.list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx,
                     wsum, nneigh, max_q, DvDxQ=gradQ if Q.limiter else None, Mc=Mc,
                     rho_sum=rho_sum, xsph_dv=xsph_dv, xsph_w=xsph_w)
@@ -588,10 +588,10 @@ class SPH(Physics):
 
         votes = np.full(4, np.inf)
         where = np.full(4, -1, dtype=np.int64)
-        fp = self._finish_pass(D)
+        fp = _passes.finish_pass(self._scratch, D, self.w0, self.correct_velocity_gradient,
+                                 self.xsph, self.density_update == "sum", self.cfl)
         arrays = arrays + (DrhoDt, DxDt)
-        bound = self._scratch.get("finish pass arrays")
-        if bound is None or bound[0] is not fp or not _same_objects(bound[1], arrays):
+        if not _passes.is_bound(self._scratch, "finish pass arrays", fp, arrays):
             fp.bind(v, H, m, rho, cs, nneigh, DvDx, DrhoDt, DxDt, DvDt, max_q, Mc=Mc,
                     xsph_dv=xsph_dv, xsph_w=xsph_w, rho_sum=rho_sum)
             self._scratch["finish pass arrays"] = (fp, arrays)
@@ -735,78 +735,6 @@ class SPH(Physics):
         """The flat numbering for ``cm``, shared with the other packages of the step and
         kept while the map, the database and the node counts are the same."""
         return layout_of(db, cm)
-
-    def _inputs(self, lay, state):
-        """The storage of the state's position, velocity, H, mass, density, pressure, sound
-        speed and Omega (None without grad-h) of the layout's one node list, or None if
-        some entry is missing or not a Field (the general path then says which)."""
-        cached = self._scratch.get("input keys")
-        if cached is None or cached[0] is not lay or cached[2] != self.gradh:
-            name = lay.lists[0].name
-            names = [HFN.position, HFN.velocity, HFN.H, HFN.mass, HFN.mass_density,
-                     HFN.pressure, HFN.sound_speed] + ([HFN.omega_gradh] if self.gradh else [])
-            cached = (lay, operator.itemgetter(*[k + KEY_SEPARATOR + name for k in names]),
-                      self.gradh)
-            self._scratch["input keys"] = cached
-        try:
-            fields = cached[1](state._storage)
-        except KeyError:
-            return None
-        data = field_data(fields, Field)
-        if data is None:
-            return None
-        return data if self.gradh else data + (None,)
-
-    def _outputs(self, nl):
-        """The derivative fields of node list ``nl`` the evaluation writes, in a fixed
-        order: the seven of every evaluation, then the summed density and the XSPH sums
-        where those options are on."""
-        cached = self._scratch.get("output fields")
-        key = (nl, self.density_update, self.xsph)
-        if cached is None or cached[0] != key:
-            names = [HFN.hydro_acceleration, HFN.delta_specific_thermal_energy,
-                     HFN.velocity_gradient, HFN.weighted_neighbor_sum,
-                     HFN.max_viscous_pressure, HFN.delta_mass_density, HFN.delta_position]
-            if self.density_update == "sum":
-                names.append(HFN.new_mass_density)
-            if self.xsph:
-                names += [HFN.xsph_weight_sum, HFN.xsph_delta_v]
-            cached = (key, tuple(self._fields[(k, nl.name)] for k in names))
-            self._scratch["output fields"] = cached
-        return cached[1]
-
-    def _finish_pass(self, D):
-        """The prepared per-node completion (``_sph.FinishPass``) of the current options."""
-        options = (D, self.w0, self.correct_velocity_gradient, float(2 ** D), self.xsph,
-                   self.density_update == "sum", self.cfl)
-        fp = self._scratch.get("finish pass")
-        if fp is None or fp.options() != options:
-            fp = self._scratch["finish pass"] = _sph.FinishPass(
-                dim=D, w0=self.w0, correct_gradient=self.correct_velocity_gradient,
-                min_neighbors=float(2 ** D), xsph=self.xsph,
-                add_self_density=self.density_update == "sum", cfl=self.cfl)
-        return fp
-
-    def _hydro_pass(self, n_per_h):
-        """The prepared pair pass (``_sph.HydroPass``) of the current options, kept while
-        they stay the same."""
-        Q = self.Q
-        eta_crit = getattr(Q, "eta_crit_frac", 1.0) / n_per_h
-        eta_fold = getattr(Q, "eta_fold_frac", 0.2) / n_per_h
-        options = (self.kernel.dim, self.kernel.kind, self.kernel.norm, Q.Cl, Q.Cq, Q.epsilon2,
-                   Q.linear_in_expansion, Q.quadratic_in_expansion, Q.balsara, Q.limiter,
-                   eta_crit, eta_fold, self.epsilon_tensile, self.n_tensile,
-                   self._w_at(1.0 / n_per_h), self.xsph, self.compatible_energy)
-        hp = self._scratch.get("hydro pass")
-        if hp is None or type(hp) is not _sph.HydroPass or hp.options() != options:
-            hp = self._scratch["hydro pass"] = _sph.HydroPass(
-                dim=options[0], kind=options[1], norm=options[2], Cl=options[3],
-                Cq=options[4], eps2=options[5], linear_in_expansion=options[6],
-                quadratic_in_expansion=options[7], balsara=options[8], limiter=options[9],
-                eta_crit=eta_crit, eta_fold=eta_fold, eps_tensile=options[12],
-                n_tensile=options[13], WnPerh=options[14], xsph=options[15],
-                compatible=options[16])
-        return hp
 
     def _w_at(self, eta):
         """``kernel.w(eta)`` as a float, kept for the last ``eta`` (the tensile correction's
