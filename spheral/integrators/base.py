@@ -28,11 +28,11 @@ import math
 import time
 import warnings
 
-from .. import parallel
 from ..database import DataBase
-from ..errors import DomainError, StepFailedError, TimeStepError, ValidationError
+from ..errors import DomainError, StepFailedError, ValidationError
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
+from ._dt import DtSelection
 from ._ghosts import GhostsAndConnectivity
 from ._hooks import PackageHooks
 from ._initial import check_initial_state
@@ -78,7 +78,7 @@ def _hook_writes(packages, known):
     return names
 
 
-class Integrator(PackageHooks, GhostsAndConnectivity):
+class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     """Base class of the time integrators: package list, clock, dt selection, retries, hooks.
 
     Subclasses implement :meth:`_step` and describe themselves with class data (Dedalus
@@ -621,138 +621,6 @@ class Integrator(PackageHooks, GhostsAndConnectivity):
         if db.connectivity_map is not conn0[0] or db.connectivity_options != conn0[1]:
             db.connectivity_map, db.connectivity_options = conn0
         self._restore_clock(clock, multiplier)
-
-    # -- dt selection -------------------------------------------------------------------------
-    def _vote(self, package, state, derivs, t):
-        self._where = ("dt", package)
-        vote = package.dt(self.db, state, derivs, t)
-        if isinstance(vote, tuple) and len(vote) == 2:
-            dt, reason = vote
-        else:
-            dt, reason = vote, ""
-        try:
-            dt = float(dt)
-        except (TypeError, ValueError):
-            raise TimeStepError(
-                f"package {package.label()!r} voted dt={dt!r}; dt() must return "
-                "(dt, reason) with a number dt") from None
-        if math.isnan(dt):
-            raise TimeStepError(f"package {package.label()!r} voted dt=NaN ({reason})")
-        return dt, reason
-
-    @property
-    def last_votes(self):
-        """The votes of the last dt selection: ``(package label, dt, reason)`` per package,
-        in package order (what a blow-up's error and ``summary.json`` report)."""
-        out = []
-        for p, vote, why in self._last_votes:
-            try:
-                label = p.label()
-            except Exception:
-                label = type(p).__name__
-            out.append((label, vote, why))
-        return tuple(out)
-
-    def _votes_text(self):
-        """The positive votes of the last selection, for error messages."""
-        return "; ".join(f"{label}: {vote!r} ({why})" for label, vote, why in self.last_votes
-                         if vote > 0.0) or "none"
-
-    def select_dt(self, dt_min, dt_max, state, derivs):
-        """The smallest positive package vote, with multiplier, growth limit and bounds.
-
-        Parameters
-        ----------
-        dt_min, dt_max : float
-            Bounds for this step (already reduced to the time left before ``max_time``).
-        state : State
-        derivs : StateDerivatives
-
-        Returns
-        -------
-        float
-            The dt (the global minimum over MPI ranks). The package (or bound) that limited
-            it is left in ``self._dt_choice`` as ``(dt, limiter, reason)``.
-
-        Raises
-        ------
-        TimeStepError
-            A package voted NaN or a non-number, or no finite dt results (no positive vote
-            and ``dt_max`` infinite).
-        """
-        t0 = _perf()
-        t = self._current_time
-        dt, limiter, reason = dt_max, "integrator", "dt_max"
-        votes = self._last_votes = []
-        for p in self._packages:
-            vote, why = self._vote(p, state, derivs, t)
-            votes.append((p, vote, why))
-            if 0.0 < vote < dt:
-                dt, limiter, reason = vote, p, why
-        self._where = None
-        dt, limiter, reason = self._bound_dt(dt, limiter, reason, dt_min, dt_max)
-        self.stats["phase_seconds"]["dt"] += _perf() - t0
-        return dt
-
-    def _bound_dt(self, dt, limiter, reason, dt_min, dt_max):
-        dt *= self._dt_multiplier
-        cap = self._dt_growth * self._last_dt
-        if dt > cap:
-            dt, limiter, reason = cap, "integrator", (
-                f"growth limit dt_growth*last_dt = {self._dt_growth!r}*{self._last_dt!r}")
-        if dt > dt_max:
-            dt, limiter, reason = dt_max, "integrator", "dt_max"
-        if dt < dt_min:
-            if not (self._clamp_dt_min or isinstance(limiter, str)):
-                # a package (not the growth limit) asks for less than the smallest dt
-                raise TimeStepError(
-                    f"{self.name}: dt = {dt!r} from {limiter.label()} ({reason}) is below "
-                    f"dt_min = {dt_min!r}: the solution has blown up, or dt_min is too large "
-                    f"(clamp_dt_min=True takes dt_min instead, as Spheral does); the votes: "
-                    f"{self._votes_text()}")
-            dt, limiter, reason = dt_min, "integrator", "dt_min"
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise TimeStepError(
-                f"{self.name}: no finite positive dt (got {dt!r}): no package voted a positive "
-                "dt and dt_max is infinite; set dt_max or give a package a dt vote")
-        local = dt
-        dt = parallel.allreduce_min(dt)
-        if dt != local:
-            limiter, reason = "another MPI rank", "global minimum over MPI ranks"
-        label = limiter if isinstance(limiter, str) else limiter.label()
-        self._dt_choice = (dt, label, reason)
-        return dt, label, reason
-
-    def select_step_dt(self, max_time, state, derivs):
-        """Select the dt of this try: :meth:`select_dt` within ``[dt_min, dt_max]`` reduced
-        to the time left before ``max_time``; records :attr:`dt_limiter` and :attr:`dt_reason`."""
-        t = self._current_time
-        remaining = max_time - t
-        dt = self.select_dt(min(self._dt_min, remaining), min(self._dt_max, remaining),
-                            state, derivs)
-        self._lands = dt >= remaining
-        _, self.dt_limiter, self.dt_reason = self._dt_choice
-        if not self._lands and not t + dt > t:
-            raise TimeStepError(
-                f"{self.name}: dt = {dt!r} from {self.dt_limiter} ({self.dt_reason}) does not "
-                f"advance t = {t!r} in floating point: the solution has blown up or a package "
-                f"votes a vanishing step (dt_min = {self._dt_min!r}); the votes: "
-                f"{self._votes_text()}")
-        return dt
-
-    def dt_check_rejects(self, max_time, state, derivs, dt):
-        """True if the dt check is on and the vote at the current trial stage is below
-        ``dt_check_frac * dt`` (the step must then be rejected)."""
-        if not self._checking:
-            return False
-        remaining = max_time - self._step_t0
-        dt_new = self.select_dt(min(self._dt_min, remaining), min(self._dt_max, remaining),
-                                state, derivs)
-        if dt_new < self._dt_check_frac * dt:
-            _, label, reason = self._dt_choice
-            self._check_vote = (label, reason)
-            return True
-        return False
 
     def finish_step(self, t, dt):
         """Advance the clock after an accepted step from ``t`` by ``dt``."""
