@@ -29,7 +29,7 @@ import time
 import warnings
 
 from ..database import DataBase
-from ..errors import DomainError, StepFailedError, ValidationError
+from ..errors import DomainError, NonFiniteError, StepFailedError, ValidationError
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
 from ._dt import DtSelection
@@ -203,6 +203,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     #: still leaves cold nodes measurably negative (Sedov, n = 50: -6.2e-6 at step 342),
     #: which the check would turn into a failed run. 1e-10 is the suggested value.
     domain_tolerance = None
+    #: A try whose update produces NaN or infinity (:class:`~spheral.NonFiniteError`) is a
+    #: failed try, retried with half the multiplier like a rejected one, and after the
+    #: last try the StepFailedError names the field, node list and nodes (True, the
+    #: default). False keeps the spec's behaviour: the step fails at the first such try.
+    retry_nonfinite = True
     derivative_evaluations_per_step = None
     implicit = False
     checks_dt = False
@@ -502,9 +507,12 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             try:
                 if self._step(max_time, state, derivs):
                     return True
-            except DomainError as exc:
-                # an update left the equation of state's domain (domain_tolerance): a
-                # failed try, retried with a smaller dt
+            except (DomainError, NonFiniteError) as exc:
+                # an update left the equation of state's domain (domain_tolerance) or
+                # produced NaN/inf: a failed try, retried with a smaller dt unless
+                # retry_nonfinite is off (then the step fails at once, as the spec)
+                if isinstance(exc, NonFiniteError) and not self.retry_nonfinite:
+                    raise
                 self._failure_cause = exc
                 self._failure_where = self._describe_where()
             stats["rejected_steps"] += 1

@@ -179,11 +179,12 @@ class Exploder(Decay):
         super().__init__(nl, **kw)
         self.n = 0
         self.at = None
+        self.once = False
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         super().evaluate_derivatives(t, dt, db, state, derivs)
         self.n += 1
-        if self.at is not None and self.n >= self.at:
+        if self.at is not None and (self.n == self.at if self.once else self.n >= self.at):
             derivs[self.dkey].values[0] = np.inf
 
 
@@ -203,6 +204,39 @@ def test_non_finite_values_fail_the_step_with_the_policy_error(integrator_cls):
     assert "y|line" in str(info.value)
     assert_unchanged(before, integ, [nl])
     assert np.array_equal(pkg.y.values, y_before)
+
+
+def test_a_passing_non_finite_value_is_a_failed_try(integrator_cls):
+    """One infinite derivative, at the last evaluation of a step: that try fails, the next
+    one (half the multiplier, from the beginning state) completes the step."""
+    nl = sph.NodeList("line", n=3, dim=1)
+    db = sph.DataBase([nl])
+    pkg = Exploder(nl, vote=0.1)
+    integ = integrator_cls(db, [pkg])
+    integ.step(1.0)
+    assert integ.retry_nonfinite
+    pkg.n, pkg.at, pkg.once = 0, 1 if integrator_cls.derivative_evaluations_per_step == 1 else 2, True
+    rejected = integ.stats["rejected_steps"]
+    integ.step(1.0)
+    assert integ.current_cycle == 2
+    assert integ.stats["rejected_steps"] == rejected + 1
+    assert np.all(np.isfinite(pkg.y.values))
+
+
+@pytest.mark.integrators(where=lambda cls: not cls.implicit)
+def test_without_retry_the_first_non_finite_value_fails_the_step(integrator_cls):
+    """retry_nonfinite = False is the spec's rule: the step fails at the first NaN/inf."""
+    nl = sph.NodeList("line", n=3, dim=1)
+    db = sph.DataBase([nl])
+    pkg = Exploder(nl, vote=0.1)
+    integ = integrator_cls(db, [pkg])
+    integ.retry_nonfinite = False
+    integ.step(1.0)
+    pkg.n, pkg.at, pkg.once = 0, 1 if integrator_cls.derivative_evaluations_per_step == 1 else 2, True
+    tries = integ.stats["tries"]
+    with pytest.raises(StepFailedError, match="y|line"):
+        integ.step(1.0)
+    assert integ.stats["tries"] == tries + 1
 
 
 class GrowingGhosts:

@@ -46,6 +46,7 @@ def test_a_failed_step_restores_from_a_reused_snapshot():
     db, hydro = _problem()
     integ = SynchronousRK2(db, [hydro], dt_max=2e-3)
     integ.step(1.0)
+    integ.retry_nonfinite = False   # the spec: the first NaN fails the step
     nl = db.node_lists[0]
     before = {name: f.values.copy() for name, f in nl.fields.items()}
     clock = (integ.current_time, integ.current_cycle)

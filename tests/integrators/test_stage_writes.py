@@ -79,6 +79,7 @@ def test_a_failed_step_restores_with_declared_writes():
     db, hydro = _problem()
     integ = SynchronousRK2(db, [hydro], dt_max=2e-3)
     integ.step(1.0)
+    integ.retry_nonfinite = False   # the spec: the first NaN fails the step
     nl = db.node_lists[0]
     before = {name: f.all_values.copy() for name, f in nl.fields.items()}
     original = type(hydro).evaluate_derivatives

@@ -207,6 +207,11 @@ class BackwardEuler(ImplicitIntegrator):
         return True
 
     def _failure_reason(self):
-        return (f"the nonlinear solve did not reach rtol={self.rtol!r}, atol={self.atol!r} "
-                f"within {self.max_iterations} iterations")
+        solve = (f"the nonlinear solve did not reach rtol={self.rtol!r}, atol={self.atol!r} "
+                 f"within {self.max_iterations} iterations")
+        if self._failure_cause is None:
+            return solve
+        # a candidate the solve tried was not finite: name the field that was
+        return f"{solve}; {super()._failure_reason()}"
+
 

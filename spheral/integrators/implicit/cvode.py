@@ -204,4 +204,7 @@ class CVODEIntegrator(ImplicitIntegrator):
 
     def _failure_reason(self):
         why = self._cvode_message or "a state it evaluated was not finite"
-        return f"CVODE did not reach the end of the step with rtol={self.rtol!r} ({why})"
+        reason = f"CVODE did not reach the end of the step with rtol={self.rtol!r} ({why})"
+        if self._failure_cause is None:
+            return reason
+        return f"{reason}; {super()._failure_reason()}"
