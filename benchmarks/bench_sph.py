@@ -11,9 +11,10 @@ neighbours), random velocities, lattice (row-major) order -- ``--morton`` sorts 
 along a Morton curve first -- builds the pair list with ``db.update_connectivity_map`` and
 reports, on that pair list:
 
-* ``plain``: ``spheral._kernels._sph_baseline.plain_pairs``, a plain C loop over the same
-  pairs (r_ij, W and grad W for both nodes, equal and opposite accumulation): what the
-  machine gives a minimal pair loop at the same moment;
+* ``plain``: ``plain_pairs`` of ``benchmarks/_plain_pairs.pyx`` (a benchmark-only module,
+  built on first use by ``benchmarks/_compiled.py``), a plain C loop over the same pairs
+  (r_ij, W and grad W for both nodes, equal and opposite accumulation): what the machine
+  gives a minimal pair loop at the same moment;
 * ``density``: the density / grad-h pair pass, ``_sph.density_sum``;
 * ``hydro``: the hydrodynamics pair pass, ``_sph.sph_pairs`` (in a step, the prepared
   ``_sph.HydroPass`` the SPH package runs through ``_sph.run_hydro_pass``);
@@ -55,12 +56,24 @@ import time
 import numpy as np
 
 import spheral as sph
-from spheral._kernels import _smoothing, _sph, _sph_baseline, _sph_density, _sph_hydro
+from spheral._kernels import _smoothing, _sph, _sph_density, _sph_hydro
 from spheral.eos import GammaLawGas
 from spheral.kernels import WendlandC4
 from spheral.physics.hydro import SPH
 
 NPERH = {1: 4.01, 2: 2.6, 3: 2.0}
+
+
+@functools.lru_cache(maxsize=None)
+def _plain_pairs():
+    # the plain C pair loop is a benchmark-only module, built on first use
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _compiled import load
+
+    return load("_plain_pairs")
 _clock = time.thread_time
 
 
@@ -117,7 +130,8 @@ def kernel_times(db, kernel, repeat):
     ones, lid = np.ones(n), np.zeros(n, dtype=np.int64)
     z = np.zeros
     acc, w1, w2, w3 = z((n, D)), z(n), z(n), z(n)
-    t_plain = best_of(repeat, lambda: _sph_baseline.plain_pairs(pi, pj, D, kernel.kind, kernel.norm,
+    plain = _plain_pairs()
+    t_plain = best_of(repeat, lambda: plain.plain_pairs(pi, pj, D, kernel.kind, kernel.norm,
                                                                 x, H, m, acc, w1))
     t_dens = best_of(repeat, lambda: _sph.density_sum(pi, pj, D, kernel.kind, kernel.norm, x, H, m,
                                                       lid, w1, w2, w3))

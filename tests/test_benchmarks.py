@@ -37,3 +37,11 @@ def test_benchmark_runs(name):
                          capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert len(out.stdout.splitlines()) >= 3, out.stdout
+
+
+def test_benchmark_only_modules_are_not_shipped():
+    """The plain reference loop is built by the benchmarks, not installed with the package."""
+    import importlib.util
+
+    assert importlib.util.find_spec("spheral._kernels._sph_baseline") is None
+    assert (BENCH / "_plain_pairs.pyx").exists()

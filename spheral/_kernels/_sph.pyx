@@ -12,7 +12,6 @@
 #   _sph_conduction.pyx conduction (the artificial-conductivity energy rate)
 #   _sph_common.pxd    dimension tags, tensor and scalar helpers
 #   _sph_kernel.pxd    the analytic kernels evaluated a block of distances at a time
-#   _sph_baseline.pyx  a plain pair loop, the throughput reference of the benchmarks
 #
 # Data layout
 # -----------

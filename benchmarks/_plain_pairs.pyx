@@ -1,12 +1,15 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+# cython: initializedcheck=False, nonecheck=False
 # The throughput reference of the SPH pair loop: a plain pair loop over the same pairs.
 #
 # ``plain_pairs`` does the least any SPH pair loop does -- r_ij, eta = H r for both
 # nodes, kernel value and gradient for both (``kernel_eval`` of _kernel_eval.pxd), and
 # an equal-and-opposite accumulation of m (gW_i + gW_j) into both nodes -- written the
 # straightforward way (run-time dimension, memoryview indexing, det H per pair). It is
-# not used by the hydro package; benchmarks/bench_sph.py runs it beside
+# not part of the package: benchmarks/_compiled.py builds it on first use (the package's
+# compiler directives above, -O3) and benchmarks/bench_sph.py runs it beside
 # ``_sph.sph_pairs`` on the same pairs to show what a plain C loop reaches on the same
-# machine at the same moment. Layout as in _sph.pyx.
+# machine at the same moment. Layout as in spheral/_kernels/_sph.pyx.
 
 from libc.math cimport sqrt
 from libc.stdint cimport int64_t
@@ -31,10 +34,10 @@ def plain_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     cdef double g[3]
     cdef double s, si, sj, emi, emj, wi, dwi, wj, dwj, fi, fj
     if dim < 1 or dim > 3:
-        raise ValueError(f"_sph_baseline.plain_pairs: dim must be 1, 2 or 3, got {dim}")
+        raise ValueError(f"plain_pairs: dim must be 1, 2 or 3, got {dim}")
     if (pj.shape[0] < npairs or x.shape[1] != dim or H.shape[0] < n or H.shape[1] != dim * dim
             or m.shape[0] < n or acc.shape[0] < n or acc.shape[1] != dim or wsum.shape[0] < n):
-        raise ValueError("_sph_baseline.plain_pairs: array shapes do not match the node count")
+        raise ValueError("plain_pairs: array shapes do not match the node count")
     with nogil:
         for k in range(npairs):
             i = pi[k]
