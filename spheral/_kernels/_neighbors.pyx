@@ -60,7 +60,7 @@ vectorisable loop computing ``r^2 - max(R_a^2, R_b^2)`` over its contiguous run 
 candidates, one branch-free compaction and one hand-off of the accepted pairs: a few
 loops per node instead of a few per cell pair. The scoring and compaction run four
 candidates at a time in SSE2 (the x86-64 baseline) or eight at a time in AVX2 on
-processors that have it, picked at import (``select_simd``); every path compares the
+processors that have it, picked at import (``spheral._kernels._simd``); every path compares the
 same rounded numbers, so the pairs do not depend on the path. In 1D the forward neighbour cell follows
 each cell in sorted order, so a node's candidates are the records after it
 (``_sweep_1d``). Other cell pairs take the general loop (``_block_general``) with the
@@ -301,14 +301,15 @@ cdef extern from *:
                                       double, int64_t*);
     typedef int64_t (*sph_select2_fn)(const double*, const double*, const double*, int64_t,
                                       double, double, double, int64_t*);
-    /* The selection functions of this processor: AVX2 where the compiler built that path
-       and the processor and operating system support it (use_avx2 != 0), else the
-       baseline. Both accept exactly the same candidates. */
+    /* The selection functions: AVX2 where the compiler built that path and the caller
+       asks for it (use_avx2 != 0, which spheral._kernels._simd gives only when the
+       processor and operating system support AVX2), else the baseline. Both accept
+       exactly the same candidates. */
     static int sph_pick_select(int use_avx2, sph_select3_fn* f3, sph_select2_fn* f2) {
         *f3 = sph_select3;
         *f2 = sph_select2;
     #ifdef SPH_HAVE_AVX2_PATH
-        if (use_avx2 && __builtin_cpu_supports("avx2")) {
+        if (use_avx2) {
             *f3 = sph_select3_avx2;
             *f2 = sph_select2_avx2;
             return 1;
@@ -338,6 +339,7 @@ import threading
 
 import numpy as np
 
+from spheral._kernels import _simd
 from spheral._kernels._neighbors_pool import pooled_empty, pooled_zeros, release_pool
 
 cdef enum:
@@ -373,16 +375,22 @@ _ws_lock = threading.Lock()
 # Candidate selection of this processor (see sph_pick_select)
 cdef select3_fn _select3
 cdef select2_fn _select2
-cdef int _simd_avx2 = pick_select(1, &_select3, &_select2)
+cdef int _simd_avx2 = pick_select(_simd.use_avx2(), &_select3, &_select2)
 
 
 def select_simd(bint avx2=True):
     """Use the AVX2 candidate selection when ``avx2`` and the processor has it, else the
     SSE2 (x86-64 baseline) or scalar one; returns whether AVX2 is in use. Every path
-    accepts exactly the same pairs; this exists to compare them."""
+    accepts exactly the same pairs. ``spheral._kernels._simd.select`` switches this and
+    the pair passes together."""
     global _simd_avx2
     with _ws_lock:
-        _simd_avx2 = pick_select(avx2, &_select3, &_select2)
+        _simd_avx2 = pick_select(_simd.use_avx2(avx2), &_select3, &_select2)
+    return bool(_simd_avx2)
+
+
+def simd_in_use():
+    """Whether the AVX2 candidate selection is in use."""
     return bool(_simd_avx2)
 
 

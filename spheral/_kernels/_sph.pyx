@@ -6,7 +6,7 @@
 #                      (ideal-H moment pass), kernel_values
 #   _sph_hydro.pyx     sph_pairs (the hydrodynamics pass)
 #   *_avx2.pyx         the density and hydro sources built for AVX2, taken at import where
-#                      the processor has it (select_simd)
+#                      the processor has it (select_simd, driven by _simd.pyx)
 #   _sph_nodes.pyx     finish_nodes (per-node completion), compatible_energy
 #   _sph_gradient.pyx  velocity_gradient (the viscosity's start-up velocity gradient)
 #   _sph_conduction.pyx conduction (the artificial-conductivity energy rate)
@@ -61,14 +61,15 @@
 # stored per pair for the compatible energy update.
 
 from spheral._kernels import _sph_density, _sph_hydro
-from spheral._kernels._sph_hydro import cpu_has_avx2
+from spheral._kernels import _simd
 from spheral._kernels._sph_gradient import velocity_gradient
 from spheral._kernels._sph_conduction import conduction
 from spheral._kernels._sph_nodes import FinishPass, compatible_energy, finish_nodes
 
 __all__ = ["density_sum", "density_nodes", "zeroth_moment_sum", "kernel_values", "sph_pairs",
            "HydroPass", "run_hydro_pass", "FinishPass",
-           "finish_nodes", "compatible_energy", "velocity_gradient", "conduction", "select_simd"]
+           "finish_nodes", "compatible_energy", "velocity_gradient", "conduction", "select_simd",
+           "simd_in_use"]
 
 # the passes that have an AVX2 build: module -> the names this module takes from it
 _BUILDS = {"_sph_density": ("density_sum", "density_nodes", "zeroth_moment_sum",
@@ -84,13 +85,16 @@ def select_simd(avx2=True):
     (``_sph_density_avx2``, ``_sph_hydro_avx2``) where they were built (x86-64) and the
     processor supports AVX2, else the baseline builds; ``avx2=False`` takes the baseline
     builds. Both give the same results bit for bit; the AVX2 builds are faster (at
-    N = 1e5: density pass 10-20%, hydro pass 5-13%).
+    N = 1e5: density pass 10-20%, hydro pass 5-13%). At import the choice is
+    SPHERAL_SIMD's; ``spheral._kernels._simd.select`` switches this and the neighbour
+    search together.
     """
     import importlib
 
+    global _fast
     chosen = {"_sph_density": _sph_density, "_sph_hydro": _sph_hydro}
     fast = False
-    if avx2 and cpu_has_avx2():
+    if _simd.use_avx2(avx2):
         try:
             chosen = {name: importlib.import_module(f"spheral._kernels.{name}_avx2")
                       for name in _BUILDS}
@@ -101,7 +105,14 @@ def select_simd(avx2=True):
     for name, functions in _BUILDS.items():
         for f in functions:
             g[f] = getattr(chosen[name], f)
+    _fast = fast
     return fast
 
 
-select_simd(True)
+def simd_in_use():
+    """Whether the AVX2 builds of the density and hydro passes are in use."""
+    return _fast
+
+
+_fast = False
+select_simd(_simd.requested())

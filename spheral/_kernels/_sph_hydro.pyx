@@ -1224,25 +1224,3 @@ cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double
                 _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, A)
             else:
                 _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
-
-
-# -- processor check for the AVX2 build of this pass (_sph_hydro_avx2, the same source
-#    compiled with -mavx2 -mno-fma): asked here, in the baseline build, because importing
-#    the AVX2 build on a processor without AVX2 could fault in its module set-up already
-cdef extern from *:
-    """
-    static int sph_cpu_has_avx2(void) {
-    #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
-        __builtin_cpu_init();
-        return __builtin_cpu_supports("avx2") ? 1 : 0;
-    #else
-        return 0;
-    #endif
-    }
-    """
-    int sph_cpu_has_avx2() noexcept nogil
-
-
-def cpu_has_avx2():
-    """True if the processor and operating system support AVX2 (x86-64 with GCC or Clang)."""
-    return bool(sph_cpu_has_avx2())

@@ -2,12 +2,17 @@
 with -mavx2 -mno-fma) give the baseline builds' results bit for bit: the hydro pass on the
 general loop (1D, 2D, anisotropic H, every optional feature) and the isotropic lean loop
 (3D), the density pass (gather and scatter), its node pass with the equation of state, the
-zeroth moment and the kernel table; and ``_sph.select_simd`` switches between them."""
+zeroth moment and the kernel table; ``_sph.select_simd`` switches between them, and
+``_simd.select`` switches them with the neighbour search, at import from SPHERAL_SIMD."""
+
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from spheral._kernels import _sph, _sph_density, _sph_hydro
+from spheral._kernels import _simd, _sph, _sph_density, _sph_hydro
 from spheral.eos import GammaLawGas
 from spheral.kernels import CubicSpline, NBSpline, WendlandC4
 
@@ -15,7 +20,7 @@ avx2 = pytest.importorskip("spheral._kernels._sph_hydro_avx2",
                            reason="the AVX2 build exists on x86-64 only")
 davx2 = pytest.importorskip("spheral._kernels._sph_density_avx2",
                             reason="the AVX2 build exists on x86-64 only")
-if not _sph_hydro.cpu_has_avx2():
+if not _simd.cpu_has_avx2():
     pytest.skip("this processor has no AVX2", allow_module_level=True)
 
 
@@ -126,3 +131,36 @@ def test_select_simd_switches_the_builds():
         assert _sph.density_nodes is davx2.density_nodes
     finally:
         _sph.select_simd(True)
+
+
+def test_one_switch_for_every_simd_path():
+    from spheral._kernels import _neighbors
+
+    try:
+        assert _simd.select(False) == {"pair passes": False, "neighbour search": False}
+        assert _sph.sph_pairs is _sph_hydro.sph_pairs
+        assert not _neighbors.simd_in_use()
+        assert _simd.select(True) == {"pair passes": True, "neighbour search": True}
+        assert _sph.sph_pairs is avx2.sph_pairs and _simd.in_use()["neighbour search"]
+    finally:
+        _simd.select()
+
+
+@pytest.mark.parametrize("value, expected", [("baseline", False), ("off", False),
+                                             ("auto", True), ("avx2", True)])
+def test_spheral_simd_chooses_at_import(value, expected):
+    code = ("from spheral._kernels import _simd, _sph; import spheral; "
+            "print(_simd.in_use(), _sph.sph_pairs.__module__)")
+    env = dict(os.environ, SPHERAL_SIMD=value)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout
+    assert out.count(str(expected)) == 2, out
+    assert out.strip().endswith("_avx2") == expected, out
+
+
+def test_an_unknown_spheral_simd_value_warns_and_takes_the_default(monkeypatch):
+    from spheral.errors import SpheralWarning
+
+    monkeypatch.setenv("SPHERAL_SIMD", "sse9")
+    with pytest.warns(SpheralWarning, match="SPHERAL_SIMD='sse9'"):
+        assert _simd.requested() is True
