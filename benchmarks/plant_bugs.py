@@ -29,28 +29,33 @@ BUGS = {
         "self.update_state(state, derivs, dt, t, hdt)"),
     "gradh-omega-dropped": (
         "physics/hydro/sph.py",
-        "omega = lay.gather_fields(sfields(HFN.omega_gradh))",
-        "omega = self._ones(n)"),
+        "            x, v, H_data, m, rho, P, cs, omega = ins\n",
+        "            x, v, H_data, m, rho, P, cs, omega = ins\n            omega = None\n"),
     "boundary-refresh-skipped": (
         "boundaries/base.py",
         "        self._check_current(s)\n        v = field.all_values\n",
         "        return\n        v = field.all_values\n"),
+    "ghost-plan-velocity-skipped": (
+        "boundaries/_plan.py",
+        "        return _gr.refresh(self.node_plans, fields, Field, FieldList, HFN.position)",
+        "        return _gr.refresh(self.node_plans, [f for f in fields if getattr(f, 'name', '')"
+        " != 'velocity'], Field, FieldList, HFN.position)"),
     "Cq-halved": (
-        "physics/hydro/sph.py",
-        "omega, lay.list_id, Q.Cl, Q.Cq,",
-        "omega, lay.list_id, Q.Cl, 0.5 * Q.Cq,"),
+        "physics/hydro/_passes.py",
+        "    options = (kernel.dim, kernel.kind, kernel.norm, Q.Cl, Q.Cq, Q.epsilon2,",
+        "    options = (kernel.dim, kernel.kind, kernel.norm, Q.Cl, 0.5 * Q.Cq, Q.epsilon2,"),
     "Cl-halved": (
-        "physics/hydro/sph.py",
-        "omega, lay.list_id, Q.Cl, Q.Cq,",
-        "omega, lay.list_id, 0.5 * Q.Cl, Q.Cq,"),
+        "physics/hydro/_passes.py",
+        "    options = (kernel.dim, kernel.kind, kernel.norm, Q.Cl, Q.Cq, Q.epsilon2,",
+        "    options = (kernel.dim, kernel.kind, kernel.norm, 0.5 * Q.Cl, Q.Cq, Q.epsilon2,"),
     "compatible-increment-sign": (
         "physics/hydro/policies.py",
         "            self._increment.update(state.key(f), state, derivs, multiplier, t, dt)",
         "            self._increment.update(state.key(f), state, derivs, -multiplier, t, dt)"),
     "pressure-doubled": (
         "physics/hydro/sph.py",
-        "P = lay.gather_fields(sfields(HFN.pressure))",
-        "P = 2.0 * lay.gather_fields(sfields(HFN.pressure))"),
+        "            x, v, H_data, m, rho, P, cs, omega = ins\n",
+        "            x, v, H_data, m, rho, P, cs, omega = ins\n            P = 2.0 * P\n"),
 }
 
 DEFAULT_TESTS = ["tests/physics", "tests/integrators", "tests/boundaries", "tests/state"]

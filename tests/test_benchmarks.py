@@ -45,3 +45,20 @@ def test_benchmark_only_modules_are_not_shipped():
 
     assert importlib.util.find_spec("spheral._kernels._sph_baseline") is None
     assert (BENCH / "_plain_pairs.pyx").exists()
+
+
+def test_every_planted_bug_still_finds_its_line():
+    """benchmarks/plant_bugs.py changes exact lines of the package; a refactor that moves
+    one would leave its bug unplanted (or planted in code no longer run), so each line
+    must occur exactly once in the source it names."""
+    import importlib.util
+
+    import spheral
+
+    spec = importlib.util.spec_from_file_location("plant_bugs", BENCH / "plant_bugs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    src = Path(spheral.__file__).parent
+    for name, (rel, old, new) in mod.BUGS.items():
+        assert (src / rel).read_text().count(old) == 1, name
+        assert old != new, name
