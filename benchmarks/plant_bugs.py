@@ -52,6 +52,14 @@ BUGS = {
         "physics/hydro/policies.py",
         "            self._increment.update(state.key(f), state, derivs, multiplier, t, dt)",
         "            self._increment.update(state.key(f), state, derivs, -multiplier, t, dt)"),
+    "gradh-omega-dropped-multi-list": (
+        "physics/hydro/sph.py",
+        "omega = lay.gather_fields(sfields(HFN.omega_gradh))",
+        "omega = self._ones(n)"),
+    "pressure-doubled-multi-list": (
+        "physics/hydro/sph.py",
+        "P = lay.gather_fields(sfields(HFN.pressure))",
+        "P = 2.0 * lay.gather_fields(sfields(HFN.pressure))"),
     "pressure-doubled": (
         "physics/hydro/sph.py",
         "            x, v, H_data, m, rho, P, cs, omega = ins\n",

@@ -18,7 +18,9 @@ from _sph_helpers import wall
 from _sph_reference import sph_pairs_reference, velocity_gradient_reference
 
 
-def _ghosted_state(gradh, compatible):
+def _ghosted_state(gradh, compatible, split=False, density_update="rigorous_sum"):
+    """The jittered 9 x 9 lattice by two walls, as one node list "gas" or (``split``) as
+    "left" (x < 1/2) and "right", with the same equation of state."""
     kernel = CubicSpline(2)
     n = 9
     dx = 1.0 / n
@@ -26,18 +28,27 @@ def _ghosted_state(gradh, compatible):
     g = (np.arange(n) + 0.5) * dx
     x = np.stack([a.ravel() for a in np.meshgrid(g, g, indexing="ij")], axis=1)
     x += rng.uniform(-0.15, 0.15, x.shape) * dx
-    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=2, eos=sph.GammaLawGas(1.4),
-                              n_per_h=1.5, kernel_extent=kernel.kernel_extent)
-    nodes.position.values[...] = x
-    nodes.velocity.values[...] = rng.normal(0.0, 0.3, x.shape)
-    nodes.mass[:] = dx * dx * rng.uniform(0.9, 1.1, x.shape[0])
-    nodes.mass_density[:] = 1.0
-    nodes.specific_thermal_energy[:] = rng.uniform(0.5, 2.0, x.shape[0])
-    nodes.H.values[...] = np.eye(2)[None] / (1.5 * dx)
-    db = sph.DataBase([nodes])
+    v = rng.normal(0.0, 0.3, x.shape)
+    mass = dx * dx * rng.uniform(0.9, 1.1, x.shape[0])
+    eps = rng.uniform(0.5, 2.0, x.shape[0])
+    parts = ({"left": x[:, 0] < 0.5, "right": x[:, 0] >= 0.5} if split
+             else {"gas": np.ones(x.shape[0], dtype=bool)})
+    lists = []
+    for name, sel in parts.items():
+        nl = sph.FluidNodeList(name, n=int(sel.sum()), dim=2, eos=sph.GammaLawGas(1.4),
+                               n_per_h=1.5, kernel_extent=kernel.kernel_extent)
+        nl.position.values[...] = x[sel]
+        nl.velocity.values[...] = v[sel]
+        nl.mass[:] = mass[sel]
+        nl.mass_density[:] = 1.0
+        nl.specific_thermal_energy[:] = eps[sel]
+        nl.H.values[...] = np.eye(2)[None] / (1.5 * dx)
+        lists.append(nl)
+    nodes = lists[0]
+    db = sph.DataBase(lists)
     Q = MonaghanGingoldViscosity(Cl=1.3, Cq=0.7, epsilon2=0.02)
     hydro = sph.SPH(db, kernel, Q=Q, gradh=gradh, compatible_energy=compatible,
-                    density_update="rigorous_sum", h_update="fixed")
+                    density_update=density_update, h_update="fixed")
     walls = [wall((0.0, 0.0), (1.0, 0.0)), wall((0.0, 0.0), (0.0, 1.0))]
     for b in walls:
         hydro.append_boundary(b)
@@ -130,3 +141,27 @@ def test_the_prepared_pair_pass_is_bound_once_per_storage():
     derivs = sph.StateDerivatives(db, integ.packages)
     hydro.evaluate_derivatives(0.0, 0.0, db, state, derivs)
     assert hydro._scratch["hydro pass arrays"] is not first
+
+
+@pytest.mark.parametrize("gradh", [True, False])
+def test_two_node_lists_give_the_rates_of_one(gradh):
+    """The same gas as two fluid node lists (the multi-list gather and scatter of the
+    package, not the one-list storage path) gives the one-list hydro acceleration, energy
+    rate and velocity gradient, node by node. With the integrated density the two set-ups
+    are the same physics: the density sum is the only per-list sum."""
+    one = _ghosted_state(gradh, True, density_update="integrate")
+    two = _ghosted_state(gradh, True, split=True, density_update="integrate")
+    nodes1, derivs1 = one[1], one[5]
+    db2, derivs2 = two[2], two[5]
+    x1 = nodes1.position.values
+    for name in (HFN.hydro_acceleration, HFN.delta_specific_thermal_energy,
+                 HFN.velocity_gradient):
+        ref = derivs1[name + "|gas"].values
+        scale = np.abs(ref).max()
+        for nl in db2.node_lists:
+            got = derivs2[name + "|" + nl.name].values
+            # match the nodes by position (the split keeps each node's coordinates)
+            order = [int(np.flatnonzero(np.all(x1 == p, axis=1))[0])
+                     for p in nl.position.values]
+            np.testing.assert_allclose(got, ref[order], rtol=1e-10, atol=1e-12 * scale,
+                                       err_msg=f"{name} on {nl.name}")
