@@ -4,6 +4,7 @@ Run::
 
     python benchmarks/bench_sph.py [--sizes 1e4 1e5 1e6] [--dims 1 2 3] [--steps 3]
                                    [--repeat 3] [--h-update fixed] [--morton] [--policies]
+                                   [--threads 1 2]
 
 For each dimension and size it lays nodes on a jittered lattice of the unit cube with
 ``n_per_h`` nodes per h (WendlandC4: 4.01 in 1D, 2.6 in 2D, 2.0 in 3D, ~7/20/28
@@ -37,6 +38,10 @@ reports, on that pair list:
   else (dt, integrator) -- and the fraction of step time outside the neighbour search
   and the pair passes; then each phase's best step (its smallest time over the steps)
   and the outside fraction from those, which other work on the machine moves less.
+
+``--threads 1 2`` instead times whole SynchronousRK2 and CheapSynchronousRK2 steps (wall
+clock) on each thread count in turn, on the same problem, and prints the speed-up over the
+first count and the particle-steps per second.
 
 ``--policies`` instead times each update policy of ``State.update`` (and a snapshot
 refill) on the state and derivatives of a real step, best of at least 10 calls.
@@ -313,6 +318,36 @@ def policy_times(dim, n_target, h_update, morton, repeat):
     print(f"  refill of a snapshot (copy_state_from) {timed(lambda: snap.copy_state_from(state)) * 1e3:.3f}")
 
 
+def thread_scaling(dim, n_target, steps, repeat, h_update, counts):
+    """Wall seconds per step of SynchronousRK2 and CheapSynchronousRK2 on each thread count
+    of ``counts``, in turn on the same problem (best of ``repeat`` rounds), and the speed-up
+    over the first count. The step's results are the same on every count."""
+    from spheral.integrators import CheapSynchronousRK2, SynchronousRK2
+
+    out = {}
+    for cls in (SynchronousRK2, CheapSynchronousRK2):
+        db, hydro, kernel = build(dim, n_target, h_update)
+        n = db.node_lists[0].n_internal
+        integ = cls(db, [hydro], dt_max=1e-4)
+        integ.step(1.0)                                   # warm-up
+        best = {c: float("inf") for c in counts}
+        for _ in range(repeat):
+            for c in counts:
+                sph.set_num_threads(c)
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    integ.step(1.0)
+                best[c] = min(best[c], (time.perf_counter() - t0) / steps)
+        base = best[counts[0]]
+        print(f"\n{dim}D  N = {n}  {cls.name}, wall seconds per step (best of {repeat} x "
+              f"{steps} steps per count):")
+        for c in counts:
+            print(f"  {c} thread(s)  {best[c]:.4f} s  = {n / best[c]:.3g} particle-steps/s  "
+                  f"speed-up {base / best[c]:.2f}")
+        out[cls.name] = best
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
@@ -323,7 +358,14 @@ def main():
     ap.add_argument("--morton", action="store_true", help="sort the nodes along a Morton curve")
     ap.add_argument("--policies", action="store_true",
                     help="time each update policy on a real step's data instead")
+    ap.add_argument("--threads", type=int, nargs="+", default=None,
+                    help="compare whole steps on these thread counts instead (wall time)")
     a = ap.parse_args()
+    if a.threads:
+        for dim in a.dims:
+            for n in a.sizes:
+                thread_scaling(dim, int(n), a.steps, a.repeat, a.h_update, a.threads)
+        return
     if a.policies:
         for dim in a.dims:
             for n in a.sizes:

@@ -14,7 +14,14 @@ Everything here is public API; subpackages (``spheral.state``, ``spheral.integra
 ``spheral.plugins``, ``spheral.io``, ``spheral.parallel``) list their own in ``__all__``.
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
+import os as _os
+
+# The OpenMP runtime of the threaded pair passes waits passively between parallel
+# regions unless told otherwise: spinning threads cost a second process on the same cores
+# (a parameter sweep, a test runner) more than twice its time (see spheral.threads).
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from importlib.metadata import PackageNotFoundError, version as _version  # noqa: E402
 
 from .errors import *  # noqa: F401,F403
 from .errors import __all__ as _errors_all
@@ -39,6 +46,8 @@ from .physics.smoothing_scale import SmoothingScale, iterate_ideal_h
 from .integrators import *  # noqa: F401,F403
 from .integrators import __all__ as _integrators_all
 from .controller import Controller, conserved_totals
+from . import threads
+from .threads import get_num_threads, set_num_threads
 
 try:
     __version__ = _version("spheral")
@@ -62,6 +71,9 @@ __all__ = [
     "parallel",
     "io",
     "scenes",
+    "threads",
+    "get_num_threads",
+    "set_num_threads",
     "EquationOfState",
     "GammaLawGas",
     "IsothermalGas",

@@ -1,7 +1,15 @@
+import os
+
 import numpy as np
 import pytest
 
 import spheral as sph
+
+# Two test workers on two cores: each runs its pair passes on one thread unless a test
+# asks for more (the threaded passes give the same results on any number; the tests of
+# threads set their own counts), so the workers do not oversubscribe the machine.
+if os.environ.get("PYTEST_XDIST_WORKER") and not os.environ.get(sph.threads.ENV):
+    sph.set_num_threads(1)
 
 
 @pytest.fixture

@@ -49,6 +49,57 @@ ctypedef fused Geo:
     _Tensor
 
 
+cdef struct _Sched:
+    # the schedule of a blocked pair pass (spheral._kernels._pair_blocks); nb = 0: one pass
+    # over every pair, unblocked
+    Py_ssize_t nb
+    const int64_t* start        # nb + 1 pair offsets of the blocks
+    const int64_t* order        # the blocks by colour
+    const int64_t* phase        # nphase + 1 offsets of each colour in order
+    Py_ssize_t nphase
+    int nthreads
+
+
+cdef inline int _sched_of(_Sched* S, object blocks, object ghost_rows, int nthreads,
+                          Py_ssize_t n, Py_ssize_t npairs, str owner,
+                          const unsigned char** ghost) except -1:
+    """Fill ``S`` (and ``ghost``, the per-row flags or NULL) from a pass's optional
+    ``blocks`` (the schedule array of pair_blocks) and ``ghost_rows`` arguments, checked
+    against its ``n`` rows and pairs. The caller keeps both arrays alive."""
+    cdef const int64_t[::1] b
+    cdef const unsigned char[::1] g
+    cdef Py_ssize_t nb, nc
+    S.nb = 0
+    S.start = NULL
+    S.order = NULL
+    S.phase = NULL
+    S.nphase = 0
+    S.nthreads = nthreads if nthreads > 1 else 1
+    ghost[0] = NULL
+    if blocks is None:
+        return 0
+    if ghost_rows is None:
+        raise ValueError(f"{owner}: blocks need ghost_rows")
+    b = blocks
+    g = ghost_rows
+    if g.shape[0] != n:
+        raise ValueError(f"{owner}: ghost_rows has {g.shape[0]} rows, expected {n}")
+    if b.shape[0] < 2:
+        raise ValueError(f"{owner}: the blocks do not cover the {npairs} pairs")
+    nb = b[0]
+    nc = b[1]
+    if (nb < 1 or nc < 1 or b.shape[0] != 4 + 2 * nb + nc or b[2] != 0
+            or b[2 + nb] != npairs or b[3 + 2 * nb] != 0 or b[3 + 2 * nb + nc] != nb):
+        raise ValueError(f"{owner}: the blocks do not cover the {npairs} pairs")
+    S.nb = nb
+    S.start = &b[2]
+    S.order = &b[3 + nb]
+    S.phase = &b[3 + 2 * nb]
+    S.nphase = nc
+    ghost[0] = &g[0] if n else NULL
+    return 0
+
+
 cdef inline double _det(const double* h, int D) noexcept nogil:
     if D == 1:
         return h[0]

@@ -22,9 +22,11 @@ from libc.math cimport sqrt, fabs
 from libc.stdint cimport int64_t
 from libc.string cimport memset
 
+from cython.parallel cimport prange
+
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _BLOCK, _det, _matvec, _norm, _pair_geometry, _check_pairs,
-    _check_rows)
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _BLOCK, _det, _matvec, _norm, _pair_geometry,
+    _check_pairs, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -32,7 +34,7 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
                             const int64_t* pj, int kind, double norm, double alpha,
                             const double* x, const double* H, const double* m,
                             const double* rho, const double* P, const double* eps,
-                            double* out) noexcept nogil:
+                            double* out, const unsigned char* ghost) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t k0 = 0, nb, p
     cdef int64_t i, j
@@ -63,19 +65,54 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
             rb = 0.5 * (rho[i] + rho[j])
             q = alpha * sqrt(fabs(P[i] - P[j]) / rb) * (eps[i] - eps[j]) * 0.5 * (Fi + Fj) / rb
             out[i] -= m[j] * q
-            out[j] += m[i] * q
+            if ghost == NULL or not ghost[j]:
+                out[j] += m[i] * q
         k0 += nb
+
+
+cdef void _conduction_run(const Dim* tag, const _Sched* S, Py_ssize_t npairs,
+                          const int64_t* pi, const int64_t* pj, int kind, double norm,
+                          double alpha, const double* x, const double* H, const double* m,
+                          const double* rho, const double* P, const double* eps,
+                          double* out, const unsigned char* ghost) noexcept nogil:
+    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
+    cdef Py_ssize_t b, t, k0
+    cdef int ph
+    if S.nb == 0:
+        _conduction_pairs(tag, npairs, pi, pj, kind, norm, alpha, x, H, m, rho, P, eps, out,
+                          ghost)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                k0 = S.start[b]
+                _conduction_pairs(tag, S.start[b + 1] - k0, pi + k0, pj + k0, kind, norm,
+                                  alpha, x, H, m, rho, P, eps, out, ghost)
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                k0 = S.start[b]
+                _conduction_pairs(tag, S.start[b + 1] - k0, pi + k0, pj + k0, kind, norm,
+                                  alpha, x, H, m, rho, P, eps, out, ghost)
 
 
 def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
                double alpha, const double[:, ::1] x, const double[:, ::1] H,
                const double[::1] m, const double[::1] rho, const double[::1] P,
-               const double[::1] eps, double[::1] out):
+               const double[::1] eps, double[::1] out, blocks=None, ghost_rows=None,
+               int nthreads=1):
     """The artificial-conductivity energy rate of every node into ``out`` (N,), overwritten.
 
     ``x`` (N, dim), ``H`` (N, dim*dim), ``m``, ``rho``, ``P``, ``eps`` (N,) over the flat
     numbering; ``pi``/``pj`` the pairs; ``alpha`` the coefficient (see the module header).
+    With ``blocks`` (``spheral._kernels._pair_blocks.pair_blocks``) the pass runs block by
+    block on up to ``nthreads`` threads, the same rates for any thread count; the rows
+    flagged in ``ghost_rows`` take no pair sums.
     """
+    cdef _Sched S
+    cdef const unsigned char* ghost = NULL
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.conduction: dim must be 1, 2 or 3, got {dim}")
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
@@ -84,6 +121,7 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
     _check_rows("H", H.shape[0], n, H.shape[1], dim * dim)
     for name, arr in (("m", m), ("rho", rho), ("P", P), ("eps", eps), ("out", out)):
         _check_rows(name, arr.shape[0], n)
+    _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.conduction", &ghost)
     if n == 0:
         return
     cdef const int64_t* ppi = &pi[0] if npairs else NULL
@@ -91,11 +129,11 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
     with nogil:
         memset(&out[0], 0, n * sizeof(double))
         if dim == 1:
-            _conduction_pairs(<_D1*> NULL, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
-                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0])
+            _conduction_run(<_D1*> NULL, &S, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
+                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0], ghost)
         elif dim == 2:
-            _conduction_pairs(<_D2*> NULL, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
-                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0])
+            _conduction_run(<_D2*> NULL, &S, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
+                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0], ghost)
         else:
-            _conduction_pairs(<_D3*> NULL, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
-                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0])
+            _conduction_run(<_D3*> NULL, &S, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
+                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0], ghost)

@@ -28,9 +28,11 @@ from libc.math cimport fabs, sqrt
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
+from cython.parallel cimport prange
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _BLOCK, _det, _norm, _hr_norm, _isotropic, _check_rows)
+    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _BLOCK, _det, _norm, _hr_norm,
+    _isotropic, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -60,6 +62,7 @@ cdef struct _Density:
     double* wsum
     double* etawsum
     bint scatter
+    const unsigned char* ghost  # rows that take no pair sums (blocked passes), or NULL
 
 
 cdef inline void _block_etas(const Dim* tag, const Geo* geo, Py_ssize_t nb, const int64_t* pi,
@@ -105,6 +108,14 @@ cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept no
     cdef double* wsum = A.wsum
     cdef double* etawsum = A.etawsum
     cdef bint scatter = A.scatter
+    cdef const unsigned char* ghost = A.ghost
+    cdef double sink[3]                 # node-j sums of rows that take none (never read)
+    cdef double* jr
+    cdef double* jw
+    cdef double* je
+    sink[0] = 0.0
+    sink[1] = 0.0
+    sink[2] = 0.0
     while k0 < A.npairs:
         nb = A.npairs - k0
         if nb > _BLOCK:
@@ -127,22 +138,58 @@ cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept no
                 sr = 0.0
                 sw = 0.0
                 sew = 0.0
+            if ghost != NULL and ghost[j]:
+                jr = &sink[0]
+                jw = &sink[1]
+                je = &sink[2]
+            else:
+                jr = &rho[j]
+                jw = &wsum[j]
+                je = &etawsum[j]
             sw += w[2 * p]
-            wsum[j] += w[2 * p + 1]
+            jw[0] += w[2 * p + 1]
             sew += eta[2 * p] * dw[2 * p]
-            etawsum[j] += eta[2 * p + 1] * dw[2 * p + 1]
+            je[0] += eta[2 * p + 1] * dw[2 * p + 1]
             if lidi == lid[j]:
                 if scatter:
                     sr += m[j] * w[2 * p + 1] * det[j]
-                    rho[j] += mi * w[2 * p] * deti
+                    jr[0] += mi * w[2 * p] * deti
                 else:
                     sr += m[j] * w[2 * p] * deti
-                    rho[j] += mi * w[2 * p + 1] * det[j]
+                    jr[0] += mi * w[2 * p + 1] * det[j]
         k0 += nb
     if cur >= 0:
         rho[cur] += sr
         wsum[cur] += sw
         etawsum[cur] += sew
+
+
+cdef void _density_block(const Dim* tag, const Geo* geo, const _Density* A, Py_ssize_t k0,
+                         Py_ssize_t k1) noexcept nogil:
+    cdef _Density B = A[0]
+    B.pi = A.pi + k0
+    B.pj = A.pj + k0
+    B.npairs = k1 - k0
+    _density_loop(tag, geo, &B)
+
+
+cdef void _density_run(const Dim* tag, const Geo* geo, _Density* A, const _Sched* S) noexcept nogil:
+    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
+    cdef Py_ssize_t b, t
+    cdef int ph
+    if S.nb == 0:
+        _density_loop(tag, geo, A)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                _density_block(tag, geo, A, S.start[b], S.start[b + 1])
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                _density_block(tag, geo, A, S.start[b], S.start[b + 1])
 
 
 cdef void _det_pass(const Dim* tag, Py_ssize_t n, const double* H, double* out) noexcept nogil:
@@ -156,7 +203,8 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
                 const double[:, ::1] x, const double[:, ::1] H, const double[::1] m,
                 const int64_t[::1] list_id,
                 double[::1] rho, double[::1] wsum, double[::1] etawsum, bint scatter=False,
-                bint zero=False, double[::1] det_out=None):
+                bint zero=False, double[::1] det_out=None, blocks=None, ghost_rows=None,
+                int nthreads=1):
     """Pair sums for the SPH density and the grad-h correction (self terms excluded).
 
     Accumulates ``wsum_i += w(eta_i)``, ``etawsum_i += eta_i w'(eta_i)`` and (same node
@@ -166,9 +214,14 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     With ``zero`` the three outputs are set to 0 first (every row, also without pairs).
     ``det_out`` (length n), when given, receives det H of every node (the pass's own
     scratch otherwise), for :func:`density_nodes` to take instead of H.
+
+    With ``blocks`` (``spheral._kernels._pair_blocks.pair_blocks``) the pass runs block by
+    block on up to ``nthreads`` threads with the same sums for any thread count; the rows
+    flagged in ``ghost_rows`` take no pair sums.
     """
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
     cdef _Density A
+    cdef _Sched S
     cdef double* det = NULL
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.density_sum: dim must be 1, 2 or 3, got {dim}")
@@ -208,24 +261,25 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     A.wsum = &wsum[0]
     A.etawsum = &etawsum[0]
     A.scatter = scatter
+    _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.density_sum", &A.ghost)
     cdef bint iso
     with nogil:
         iso = _isotropic(dim, n, A.H)
         if dim == 1:
             _det_pass(<_D1*> NULL, n, A.H, det)
-            _density_loop(<_D1*> NULL, <_Tensor*> NULL, &A)
+            _density_run(<_D1*> NULL, <_Tensor*> NULL, &A, &S)
         elif dim == 2:
             _det_pass(<_D2*> NULL, n, A.H, det)
             if iso:
-                _density_loop(<_D2*> NULL, <_Iso*> NULL, &A)
+                _density_run(<_D2*> NULL, <_Iso*> NULL, &A, &S)
             else:
-                _density_loop(<_D2*> NULL, <_Tensor*> NULL, &A)
+                _density_run(<_D2*> NULL, <_Tensor*> NULL, &A, &S)
         else:
             _det_pass(<_D3*> NULL, n, A.H, det)
             if iso:
-                _density_loop(<_D3*> NULL, <_Iso*> NULL, &A)
+                _density_run(<_D3*> NULL, <_Iso*> NULL, &A, &S)
             else:
-                _density_loop(<_D3*> NULL, <_Tensor*> NULL, &A)
+                _density_run(<_D3*> NULL, <_Tensor*> NULL, &A, &S)
     if own_det:
         free(det)
 
@@ -372,15 +426,40 @@ def density_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, const doub
 
 # == the zeroth moment of the ideal-H update =================================================
 
-cdef void _moment_loop(const Dim* tag, const Geo* geo, Py_ssize_t npairs, const int64_t* pi, const int64_t* pj,
-                       int kind, double norm, const double* x, const double* H, const double* m,
-                       const double* rho, const int64_t* lid, double* moment) noexcept nogil:
+cdef struct _Moment:
+    Py_ssize_t npairs
+    const int64_t* pi
+    const int64_t* pj
+    int kind
+    double norm
+    const double* x
+    const double* H
+    const double* m
+    const double* rho
+    const int64_t* lid
+    double* moment
+    const unsigned char* ghost  # rows that take no pair sums (blocked passes), or NULL
+
+
+cdef void _moment_loop(const Dim* tag, const Geo* geo, const _Moment* A) noexcept nogil:
     cdef Py_ssize_t k0 = 0, nb, p
     cdef int64_t i, j
     cdef double eta[2 * _BLOCK]
     cdef double w[2 * _BLOCK]
     cdef double dw[2 * _BLOCK]
-    cdef double gi, gj, f
+    cdef double gi, gj, f, sink = 0.0
+    cdef Py_ssize_t npairs = A.npairs
+    cdef const int64_t* pi = A.pi
+    cdef const int64_t* pj = A.pj
+    cdef int kind = A.kind
+    cdef double norm = A.norm
+    cdef const double* x = A.x
+    cdef const double* H = A.H
+    cdef const double* m = A.m
+    cdef const double* rho = A.rho
+    cdef const int64_t* lid = A.lid
+    cdef double* moment = A.moment
+    cdef const unsigned char* ghost = A.ghost
     while k0 < npairs:
         nb = npairs - k0
         if nb > _BLOCK:
@@ -397,23 +476,58 @@ cdef void _moment_loop(const Dim* tag, const Geo* geo, Py_ssize_t npairs, const 
                 gi = gi * f
                 gj = gj / f
             moment[i] += gi
-            moment[j] += gj
+            if ghost != NULL and ghost[j]:
+                sink += gj
+            else:
+                moment[j] += gj
         k0 += nb
+
+
+cdef void _moment_block(const Dim* tag, const Geo* geo, const _Moment* A, Py_ssize_t k0,
+                        Py_ssize_t k1) noexcept nogil:
+    cdef _Moment B = A[0]
+    B.pi = A.pi + k0
+    B.pj = A.pj + k0
+    B.npairs = k1 - k0
+    _moment_loop(tag, geo, &B)
+
+
+cdef void _moment_run(const Dim* tag, const Geo* geo, const _Moment* A, const _Sched* S) noexcept nogil:
+    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
+    cdef Py_ssize_t b, t
+    cdef int ph
+    if S.nb == 0:
+        _moment_loop(tag, geo, A)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                _moment_block(tag, geo, A, S.start[b], S.start[b + 1])
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                _moment_block(tag, geo, A, S.start[b], S.start[b + 1])
 
 
 def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
                       double norm, const double[:, ::1] x, const double[:, ::1] H,
                       const double[::1] m, const double[::1] rho, const int64_t[::1] list_id,
-                      double[::1] moment, bint zero=False):
+                      double[::1] moment, bint zero=False, blocks=None, ghost_rows=None,
+                      int nthreads=1):
     """Pair sums of the ideal-H zeroth moment, ``psi_i = sum_j f_ij |w'(eta_i)|``.
 
     Accumulates into both nodes of each pair, with ``eta_i = |H_i r_ij|`` (each node's
     own smoothing scale) and ``f_ij = 1`` within a node list, ``m_j rho_i / (m_i rho_j)``
     across lists (its inverse for node j): Spheral's SPH ideal-H moment, as
     spheral.physics.smoothing_scale.zeroth_moment computes it. With ``zero`` the moments
-    are set to 0 first (every row, also without pairs).
+    are set to 0 first (every row, also without pairs). ``blocks``, ``ghost_rows`` and
+    ``nthreads`` as in :func:`density_sum`.
     """
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
+    cdef _Moment A
+    cdef _Sched S
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.zeroth_moment_sum: dim must be 1, 2 or 3, got {dim}")
     _check_rows("pj", pj.shape[0], npairs)
@@ -427,22 +541,29 @@ def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int
     if npairs == 0 or n == 0:
         return
     cdef bint iso
+    A.npairs = npairs
+    A.pi = &pi[0]
+    A.pj = &pj[0]
+    A.kind = kind
+    A.norm = norm
+    A.x = &x[0, 0]
+    A.H = &H[0, 0]
+    A.m = &m[0]
+    A.rho = &rho[0]
+    A.lid = &list_id[0]
+    A.moment = &moment[0]
+    _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.zeroth_moment_sum", &A.ghost)
     with nogil:
         iso = _isotropic(dim, n, &H[0, 0])
         if dim == 1:
-            _moment_loop(<_D1*> NULL, <_Tensor*> NULL, npairs, &pi[0], &pj[0], kind, norm, &x[0, 0], &H[0, 0],
-                         &m[0], &rho[0], &list_id[0], &moment[0])
+            _moment_run(<_D1*> NULL, <_Tensor*> NULL, &A, &S)
         elif dim == 2:
             if iso:
-                _moment_loop(<_D2*> NULL, <_Iso*> NULL, npairs, &pi[0], &pj[0], kind, norm,
-                             &x[0, 0], &H[0, 0], &m[0], &rho[0], &list_id[0], &moment[0])
+                _moment_run(<_D2*> NULL, <_Iso*> NULL, &A, &S)
             else:
-                _moment_loop(<_D2*> NULL, <_Tensor*> NULL, npairs, &pi[0], &pj[0], kind, norm,
-                             &x[0, 0], &H[0, 0], &m[0], &rho[0], &list_id[0], &moment[0])
+                _moment_run(<_D2*> NULL, <_Tensor*> NULL, &A, &S)
         else:
             if iso:
-                _moment_loop(<_D3*> NULL, <_Iso*> NULL, npairs, &pi[0], &pj[0], kind, norm,
-                             &x[0, 0], &H[0, 0], &m[0], &rho[0], &list_id[0], &moment[0])
+                _moment_run(<_D3*> NULL, <_Iso*> NULL, &A, &S)
             else:
-                _moment_loop(<_D3*> NULL, <_Tensor*> NULL, npairs, &pi[0], &pj[0], kind, norm,
-                             &x[0, 0], &H[0, 0], &m[0], &rho[0], &list_id[0], &moment[0])
+                _moment_run(<_D3*> NULL, <_Tensor*> NULL, &A, &S)

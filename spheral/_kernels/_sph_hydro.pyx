@@ -26,9 +26,10 @@
 from libc.math cimport fabs, pow, exp, fmin, fmax, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
+from cython.parallel cimport prange
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
+    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
     _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch
@@ -93,6 +94,95 @@ cdef struct _Hydro:
     double* xsph_dv
     double* xsph_w
     double* pacc
+    const unsigned char* ghost  # rows that take no pair sums (the blocked passes), or NULL
+    bint tail                   # this call covers every pair: finish the M mirror here
+
+
+cdef struct _JRows:
+    # where a pair's node-j sums go
+    double* w
+    double* n
+    double* r
+    double* q
+    double* e
+    double* xw
+    double* v
+    double* xv
+    double* dv
+    double* m
+
+
+cdef void _hydro_block(const Dim* tag, const Feat* feat, const Geo* geo, const _Hydro* A,
+                       Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
+    # the general loop over pairs k0 .. k1 - 1 (one block)
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef _Hydro B = A[0]
+    B.pi = A.pi + k0
+    B.pj = A.pj + k0
+    B.npairs = k1 - k0
+    if A.pacc != NULL:
+        B.pacc = A.pacc + k0 * D
+    B.tail = False
+    _hydro_loop(tag, feat, geo, &B)
+
+
+cdef void _hydro_run(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* A,
+                     const _Sched* S) noexcept nogil:
+    # the general loop, unblocked or block by block: the even blocks, then the odd ones
+    # (spheral._kernels._pair_blocks: blocks of one parity write disjoint rows, so each
+    # phase runs its blocks on any number of threads with the same sums)
+    cdef Py_ssize_t b, t
+    cdef int ph
+    if S.nb == 0:
+        _hydro_loop(tag, feat, geo, A)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                _hydro_block(tag, feat, geo, A, S.start[b], S.start[b + 1])
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                _hydro_block(tag, feat, geo, A, S.start[b], S.start[b + 1])
+    if Geo is _Iso:
+        if A.do_M:
+            _mirror_upper(sizeof(Dim) // sizeof(double), A.n, A.Mc)
+
+
+cdef void _iso_block(const Dim* tag, const _Hydro* A, const double* IN, Py_ssize_t k0,
+                     Py_ssize_t k1) noexcept nogil:
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef _Hydro B = A[0]
+    B.pi = A.pi + k0
+    B.pj = A.pj + k0
+    B.npairs = k1 - k0
+    if A.pacc != NULL:
+        B.pacc = A.pacc + k0 * D
+    B.tail = False
+    _iso_loop(tag, &B, IN)
+
+
+cdef void _iso_run(const Dim* tag, _Hydro* A, const double* IN, const _Sched* S) noexcept nogil:
+    # the isotropic record loop, unblocked or block by block (as _hydro_run)
+    cdef Py_ssize_t b, t
+    cdef int ph
+    if S.nb == 0:
+        _iso_loop(tag, A, IN)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                _iso_block(tag, A, IN, S.start[b], S.start[b + 1])
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                _iso_block(tag, A, IN, S.start[b], S.start[b + 1])
+    if A.do_M:
+        _mirror_upper(sizeof(Dim) // sizeof(double), A.n, A.Mc)
 
 
 cdef Py_ssize_t _prep_pass(const Dim* tag, Py_ssize_t n, const double* omega, double* prep,
@@ -249,6 +339,11 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
     cdef int kind = A.kind
     cdef double norm = A.norm
     cdef Py_ssize_t npairs = A.npairs
+    cdef const unsigned char* ghost = A.ghost
+    cdef _JRows jt
+    cdef double sink[48]                # node-j sums of rows that take none (never read)
+    for a in range(48):
+        sink[a] = 0.0
     for a in range(3):
         sV[a] = 0.0
         sX[a] = 0.0
@@ -415,17 +510,41 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
             gWj = &bgj[3 * p]
             Ai = bA[2 * p]
             Aj = bA[2 * p + 1]
+            # node j's sums: its rows, or the sink for a row that takes none (a ghost in
+            # the blocked passes)
+            if ghost != NULL and ghost[j]:
+                jt.w = &sink[0]
+                jt.n = &sink[1]
+                jt.r = &sink[2]
+                jt.q = &sink[3]
+                jt.e = &sink[4]
+                jt.xw = &sink[5]
+                jt.v = &sink[8]
+                jt.xv = &sink[12]
+                jt.dv = &sink[16]
+                jt.m = &sink[32]
+            else:
+                jt.w = &wsum[j]
+                jt.n = &nneigh[j]
+                jt.r = &rho_sum[j] if do_rho else &sink[2]
+                jt.q = &max_q[j]
+                jt.e = &DepsDt[j]
+                jt.xw = &xsph_w[j] if xsph else &sink[5]
+                jt.v = &DvDt[j * D]
+                jt.xv = &xsph_dv[j * D] if xsph else &sink[12]
+                jt.dv = &DvDx[j * D * D]
+                jt.m = &Mc[j * D * D] if do_M else &sink[32]
 
             # neighbour statistics (ideal H), the density sum, the largest viscous pressure
             sW += bw[2 * p]
-            wsum[j] += bw[2 * p + 1]
+            jt.w[0] += bw[2 * p + 1]
             sN += 1.0
-            nneigh[j] += 1.0
+            jt.n[0] += 1.0
             if do_rho and lidi == lid[j]:
                 sR += mj * bw[2 * p] * prep[3 * i]
-                rho_sum[j] += mi * bw[2 * p + 1] * prep[3 * j]
+                jt.r[0] += mi * bw[2 * p + 1] * prep[3 * j]
             sQ = _max(bq[2 * p], sQ)
-            max_q[j] = _max(bq[2 * p + 1], max_q[j])
+            jt.q[0] = _max(bq[2 * p + 1], jt.q[0])
 
             if Geo is _Iso:
                 # every gradient is a multiple of r: grad W_i = ci r, grad W_j = cj r, and
@@ -437,26 +556,26 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
                 for a in range(D):
                     dlt[a] = g * r[a]
                     sV[a] -= mj * dlt[a]
-                    DvDt[j * D + a] += mi * dlt[a]
+                    jt.v[a] += mi * dlt[a]
                     vr = vr + vij[a] * r[a]
                 if compatible:
                     for a in range(D):
                         pacc[k * D + a] = -mj * dlt[a]
                 sE += mj * Ai * ci * vr
-                DepsDt[j] += mi * Aj * cj * vr
+                jt.e[0] += mi * Aj * cj * vr
                 ci = mj * ci
                 cj = mi * cj
                 for a in range(D):
                     for b in range(D):
                         T[a * D + b] = vij[a] * r[b]
-                out = &DvDx[j * D * D]
+                out = jt.dv
                 for a in range(D * D):
                     sDV[a] -= ci * T[a]
                     out[a] -= cj * T[a]
                 if do_M:
                     # r (x) r is symmetric: the upper triangle only, mirrored after the
                     # loop (r_a r_b == r_b r_a exactly, so the sums are the same bits)
-                    out = &Mc[j * D * D]
+                    out = jt.m
                     for a in range(D):
                         for b in range(a, D):
                             vr = r[a] * r[b]
@@ -469,25 +588,25 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
                 for a in range(D):
                     dlt[a] = Ai * gWi[a] + Aj * gWj[a]
                     sV[a] -= mj * dlt[a]
-                    DvDt[j * D + a] += mi * dlt[a]
+                    jt.v[a] += mi * dlt[a]
                     vgi = vgi + vij[a] * gWi[a]
                     vgj = vgj + vij[a] * gWj[a]
                 if compatible:
                     for a in range(D):
                         pacc[k * D + a] = -mj * dlt[a]
                 sE += mj * Ai * vgi
-                DepsDt[j] += mi * Aj * vgj
+                jt.e[0] += mi * Aj * vgj
 
                 # velocity gradient and its linear correction tensor
                 for a in range(D):
                     for b in range(D):
                         sDV[a * D + b] -= mj * vij[a] * gWi[b]
-                        DvDx[j * D * D + a * D + b] -= mi * vij[a] * gWj[b]
+                        jt.dv[a * D + b] -= mi * vij[a] * gWj[b]
                 if do_M:
                     for a in range(D):
                         for b in range(D):
                             sM[a * D + b] -= mj * r[a] * gWi[b]
-                            Mc[j * D * D + a * D + b] -= mi * r[a] * gWj[b]
+                            jt.m[a * D + b] -= mi * r[a] * gWj[b]
 
             # XSPH (Monaghan 1989) velocity smoothing
             if Feat is _Full:
@@ -496,20 +615,29 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
                     Wj = bw[2 * p + 1] * prep[3 * j]
                     wx = 0.5 * (mi * prep[3 * i + 2] * Wi + mj * prep[3 * j + 2] * Wj)
                     sXW += wx
-                    xsph_w[j] += wx
+                    jt.xw[0] += wx
                     for a in range(D):
                         sX[a] -= wx * vij[a]
-                        xsph_dv[j * D + a] += wx * vij[a]
+                        jt.xv[a] += wx * vij[a]
         k0 += nb
     if cur >= 0:
         _hydro_flush(tag, A, cur, sV, sE, sDV, sM, sR, sW, sN, sQ, sX, sXW)
     if Geo is _Iso:
-        if do_M:
-            for k in range(A.n):
-                out = &Mc[k * D * D]
-                for a in range(D):
-                    for b in range(a + 1, D):
-                        out[b * D + a] = out[a * D + b]
+        if do_M and A.tail:
+            _mirror_upper(D, A.n, Mc)
+
+
+cdef void _mirror_upper(int D, Py_ssize_t n, double* Mc) noexcept nogil:
+    # the isotropic loops sum the upper triangle of the symmetric M; copy it down
+    cdef Py_ssize_t k
+    cdef int a, b
+    cdef double* out
+    for k in range(n):
+        out = &Mc[k * D * D]
+        for a in range(D):
+            for b in range(a + 1, D):
+                out[b * D + a] = out[a * D + b]
+
 
 
 # -- the isotropic lean loop: SPH's common case (H a multiple of the identity, no Balsara
@@ -689,6 +817,11 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
     cdef int kind = A.kind
     cdef double norm = A.norm
     cdef Py_ssize_t npairs = A.npairs
+    cdef const unsigned char* ghost = A.ghost
+    cdef _JRows jt
+    cdef double sink[48]                # node-j sums of rows that take none (never read)
+    for a in range(48):
+        sink[a] = 0.0
     for a in range(3):
         sV[a] = 0.0
     for a in range(9):
@@ -777,17 +910,36 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
             cj = bc[2 * p + 1]
             Ai = bA[2 * p]
             Aj = bA[2 * p + 1]
+            # node j's sums: its rows, or the sink (see the general loop)
+            if ghost != NULL and ghost[j]:
+                jt.w = &sink[0]
+                jt.n = &sink[1]
+                jt.r = &sink[2]
+                jt.q = &sink[3]
+                jt.e = &sink[4]
+                jt.v = &sink[8]
+                jt.dv = &sink[16]
+                jt.m = &sink[32]
+            else:
+                jt.w = &wsum[j]
+                jt.n = &nneigh[j]
+                jt.r = &rho_sum[j] if do_rho else &sink[2]
+                jt.q = &max_q[j]
+                jt.e = &DepsDt[j]
+                jt.v = &DvDt[j * D]
+                jt.dv = &DvDx[j * D * D]
+                jt.m = &Mc[j * D * D] if do_M else &sink[32]
 
             # neighbour statistics (ideal H), the density sum, the largest viscous pressure
             sW += bw[2 * p]
-            wsum[j] += bw[2 * p + 1]
+            jt.w[0] += bw[2 * p + 1]
             sN += 1.0
-            nneigh[j] += 1.0
+            jt.n[0] += 1.0
             if do_rho and lidi == Rj[ILID]:
                 sR += mj * bw[2 * p] * IN[i * _SIN + IDET]
-                rho_sum[j] += mi * bw[2 * p + 1] * Rj[IDET]
+                jt.r[0] += mi * bw[2 * p + 1] * Rj[IDET]
             sQ = _max(bq[2 * p], sQ)
-            max_q[j] = _max(bq[2 * p + 1], max_q[j])
+            jt.q[0] = _max(bq[2 * p + 1], jt.q[0])
 
             # grad W_i = c_i r, grad W_j = c_j r: the tensors are multiples of v_ij (x) r
             # and r (x) r
@@ -796,26 +948,26 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
             for a in range(D):
                 dlt[a] = g * r[a]
                 sV[a] -= mj * dlt[a]
-                DvDt[j * D + a] += mi * dlt[a]
+                jt.v[a] += mi * dlt[a]
                 vr = vr + vij[a] * r[a]
             if compatible:
                 for a in range(D):
                     pacc[k * D + a] = -mj * dlt[a]
             sE += mj * Ai * ci * vr
-            DepsDt[j] += mi * Aj * cj * vr
+            jt.e[0] += mi * Aj * cj * vr
             ci = mj * ci
             cj = mi * cj
             for a in range(D):
                 for b in range(D):
                     T[a * D + b] = vij[a] * r[b]
-            out = &DvDx[j * D * D]
+            out = jt.dv
             for a in range(D * D):
                 sDV[a] -= ci * T[a]
                 out[a] -= cj * T[a]
             if do_M:
                 # r (x) r is symmetric: the upper triangle only, mirrored after the
                 # loop (r_a r_b == r_b r_a exactly, so the sums are the same bits)
-                out = &Mc[j * D * D]
+                out = jt.m
                 for a in range(D):
                     for b in range(a, D):
                         vr = r[a] * r[b]
@@ -824,12 +976,8 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
         k0 += nb
     if cur >= 0:
         _iso_flush(tag, A, cur, sV, sE, sDV, sM, sR, sW, sN, sQ)
-    if do_M:
-        for k in range(A.n):
-            out = &Mc[k * D * D]
-            for a in range(D):
-                for b in range(a + 1, D):
-                    out[b * D + a] = out[a * D + b]
+    if do_M and A.tail:
+        _mirror_upper(D, A.n, Mc)
 
 
 cdef inline void _iso_flush(const Dim* tag, _Hydro* A, int64_t i, const double* sV,
@@ -901,7 +1049,7 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
               double[:, ::1] DvDt, double[::1] DepsDt, double[:, ::1] DvDx, double[:, ::1] Mc,
               double[::1] rho_sum, double[::1] wsum, double[::1] nneigh, double[::1] max_q,
               double[:, ::1] xsph_dv, double[::1] xsph_w, double[:, ::1] pacc,
-              Py_ssize_t n_positive=0):
+              Py_ssize_t n_positive=0, blocks=None, ghost_rows=None, int nthreads=1):
     """The SPH hydrodynamics pair loop (see the module comment for the equations).
 
     ``omega`` is the grad-h correction Omega (its reciprocal is taken per node, as
@@ -916,6 +1064,11 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
     and ``rho_sum`` with fewer rows than nodes (pass shape ``(0, dim*dim)`` / ``(0,)``)
     are not computed: the velocity-gradient correction or the summed density is not
     wanted then.
+
+    With ``blocks`` (``spheral._kernels._pair_blocks.pair_blocks`` of the pairs and
+    ``ghost_rows``) the pass runs block by block on up to ``nthreads`` threads, the same
+    sums for any thread count, and the rows flagged in ``ghost_rows`` take no pair sums
+    (they are left 0).
     """
     cdef HydroPass hp = HydroPass(
         dim=dim, kind=kind, norm=norm, Cl=Cl, Cq=Cq, eps2=eps2,
@@ -927,6 +1080,7 @@ def sph_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, d
             max_q, DvDxQ=DvDxQ, Mc=Mc, rho_sum=rho_sum, xsph_dv=xsph_dv, xsph_w=xsph_w)
     hp.set_fshear(fshear)
     hp.set_pacc(pacc)
+    hp.set_blocks(blocks, ghost_rows, nthreads)
     return _sph_pairs(hp, n_positive)
 
 
@@ -963,6 +1117,9 @@ cdef class HydroPass:
     cdef const double[::1] m, rho, P, cs, omega, fshear
     cdef double[:, ::1] DvDt, DvDx, Mc, xsph_dv, pacc
     cdef double[::1] DepsDt, rho_sum, wsum, nneigh, max_q, xsph_w
+    cdef object blocks, ghost_rows
+    cdef bint blocked
+    cdef int nthreads
     cdef object _none1, _none2, _noneD    # zero-row stand-ins for the features that are off
 
     def __init__(self, *, int dim, int kind, double norm, double Cl, double Cq, double eps2,
@@ -988,6 +1145,10 @@ cdef class HydroPass:
         self.xsph = xsph
         self.compatible = compatible
         self.bound = False
+        self.blocked = False
+        self.blocks = None
+        self.ghost_rows = None
+        self.nthreads = 1
         self._none1 = np.zeros(1)
         self._none2 = np.zeros((0, dim * dim))
         self._noneD = np.zeros((1, dim))
@@ -1030,6 +1191,19 @@ cdef class HydroPass:
             self.bound = False
             raise ValueError("HydroPass.bind: an array of a feature that is on is missing")
         self.bound = True
+
+    def set_blocks(self, blocks, ghost_rows, int nthreads=1):
+        """Run block by block (``blocks`` from ``spheral._kernels._pair_blocks.pair_blocks``
+        over the bound pairs, ``ghost_rows`` uint8 per node: 1 for a row that takes no
+        pair sums) on up to ``nthreads`` threads, with the same sums for every thread
+        count; ``blocks=None`` runs one pass over every pair, as before."""
+        if blocks is None:
+            self.blocked = False
+            return
+        self.blocks = blocks
+        self.ghost_rows = ghost_rows
+        self.nthreads = max(1, nthreads)
+        self.blocked = True
 
     def set_fshear(self, fshear):
         """Rebind the Balsara shear factors (computed per evaluation)."""
@@ -1141,6 +1315,10 @@ cdef Py_ssize_t _sph_pairs(HydroPass p, Py_ssize_t n_positive) except -2:
     A.xsph_dv = &xsph_dv[0, 0] if xsph else NULL
     A.xsph_w = &xsph_w[0] if xsph else NULL
     A.pacc = &pacc[0, 0] if compatible and npairs else NULL
+    cdef _Sched S
+    A.tail = True
+    _sched_of(&S, p.blocks if p.blocked else None, p.ghost_rows, p.nthreads, n, npairs,
+              "_sph.sph_pairs", &A.ghost)
     cdef bint full = balsara or limiter or A.tensile or xsph
     cdef bint iso = False, nonpositive = False, nomem = False
     cdef Py_ssize_t bad = -1
@@ -1162,14 +1340,14 @@ cdef Py_ssize_t _sph_pairs(HydroPass p, Py_ssize_t n_positive) except -2:
         if try_iso:
             iso = _iso_prep(<_D3*> NULL, n, &omega[0], IN, &A, n_positive, &nonpositive) == n
             if iso and not nonpositive:
-                _iso_loop(<_D3*> NULL, &A, IN)
+                _iso_run(<_D3*> NULL, &A, IN, &S)
             if not iso or nonpositive:
                 # anisotropic H, or a density to report: the general path
                 prep = <double*> malloc(3 * n * sizeof(double))
                 A.prep = prep
                 nomem = prep == NULL
         if (not try_iso or not iso or nonpositive) and not nomem:
-            _general(dim, full, n, &omega[0], prep, &A, n_positive, &bad)
+            _general(dim, full, n, &omega[0], prep, &A, n_positive, &bad, &S)
     if scratch != NULL:
         _scratch_give(scratch, size)
     free(prep)
@@ -1184,7 +1362,8 @@ def run_hydro_pass(HydroPass p, Py_ssize_t n_positive=0):
 
 
 cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double* prep,
-                   _Hydro* A, Py_ssize_t n_positive, Py_ssize_t* bad) noexcept nogil:
+                   _Hydro* A, Py_ssize_t n_positive, Py_ssize_t* bad,
+                   const _Sched* S) noexcept nogil:
     """The general loop (any dimension, geometry and feature set), after its node pass;
     ``bad`` is the node pass's density check (the loop is skipped if >= 0)."""
     cdef bint iso = _isotropic(dim, n, A.H)
@@ -1193,34 +1372,34 @@ cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double
         if bad[0] >= 0:
             pass
         elif full:
-            _hydro_loop(<_D1*> NULL, <_Full*> NULL, <_Tensor*> NULL, A)
+            _hydro_run(<_D1*> NULL, <_Full*> NULL, <_Tensor*> NULL, A, S)
         else:
-            _hydro_loop(<_D1*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
+            _hydro_run(<_D1*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A, S)
     elif dim == 2:
         bad[0] = _prep_pass(<_D2*> NULL, n, omega, prep, A, n_positive)
         if bad[0] >= 0:
             pass
         elif full:
             if iso:
-                _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Iso*> NULL, A)
+                _hydro_run(<_D2*> NULL, <_Full*> NULL, <_Iso*> NULL, A, S)
             else:
-                _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Tensor*> NULL, A)
+                _hydro_run(<_D2*> NULL, <_Full*> NULL, <_Tensor*> NULL, A, S)
         else:
             if iso:
-                _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Iso*> NULL, A)
+                _hydro_run(<_D2*> NULL, <_Lean*> NULL, <_Iso*> NULL, A, S)
             else:
-                _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
+                _hydro_run(<_D2*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A, S)
     else:
         bad[0] = _prep_pass(<_D3*> NULL, n, omega, prep, A, n_positive)
         if bad[0] >= 0:
             pass
         elif full:
             if iso:
-                _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Iso*> NULL, A)
+                _hydro_run(<_D3*> NULL, <_Full*> NULL, <_Iso*> NULL, A, S)
             else:
-                _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Tensor*> NULL, A)
+                _hydro_run(<_D3*> NULL, <_Full*> NULL, <_Tensor*> NULL, A, S)
         else:
             if iso:
-                _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, A)
+                _hydro_run(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, A, S)
             else:
-                _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A)
+                _hydro_run(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A, S)

@@ -14,8 +14,10 @@ from libc.math cimport sqrt, fabs, isfinite, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.string cimport memset
 
+from cython.parallel cimport prange
+
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _det, _inverse, _max, _sgn_nb, _times, _check_rows)
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _det, _inverse, _max, _sgn_nb, _times, _check_rows)
 
 
 cdef inline void _votes_of(const int D, Py_ssize_t i, const double* H, const double* rho,
@@ -282,7 +284,8 @@ cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_ou
 cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
                            const int64_t* pj, const double* m, const double* v,
                            const double* a_tot, const double* DepsDt0, const double* pacc,
-                           const signed char* local, double hdt, double* DepsDt) noexcept nogil:
+                           const signed char* local, double hdt, double* DepsDt,
+                           const unsigned char* ghost) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t k
     cdef int64_t i, j, cur = -1
@@ -317,9 +320,41 @@ cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
         wgj = _max(DepsDt0[j] * sg, eps)
         wi = wgi / (wgi + wgj)
         si += wi * du
-        DepsDt[j] += (1.0 - wi) * du * mi / m[j]
+        if ghost == NULL or not ghost[j]:
+            DepsDt[j] += (1.0 - wi) * du * mi / m[j]
     if cur >= 0:
         DepsDt[cur] += si
+
+
+cdef void _compatible_run(const Dim* tag, const _Sched* S, Py_ssize_t npairs,
+                          const int64_t* pi, const int64_t* pj, const double* m,
+                          const double* v, const double* a_tot, const double* DepsDt0,
+                          const double* pacc, const signed char* local, double hdt,
+                          double* DepsDt, const unsigned char* ghost) noexcept nogil:
+    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef Py_ssize_t b, t, k0, k1
+    cdef int ph
+    if S.nb == 0:
+        _compatible_loop(tag, npairs, pi, pj, m, v, a_tot, DepsDt0, pacc, local, hdt, DepsDt,
+                         ghost)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                k0 = S.start[b]
+                k1 = S.start[b + 1]
+                _compatible_loop(tag, k1 - k0, pi + k0, pj + k0, m, v, a_tot, DepsDt0,
+                                 pacc + k0 * D, local + k0, hdt, DepsDt, ghost)
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                k0 = S.start[b]
+                k1 = S.start[b + 1]
+                _compatible_loop(tag, k1 - k0, pi + k0, pj + k0, m, v, a_tot, DepsDt0,
+                                 pacc + k0 * D, local + k0, hdt, DepsDt, ghost)
 
 
 cdef bint _increment_finite(const double* f, const double* df, double m,
@@ -357,7 +392,8 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
                       const double[::1] m, const double[:, ::1] v, const double[:, ::1] a_tot,
                       const double[::1] DepsDt0, const double[:, ::1] pacc,
                       const signed char[::1] local, double hdt, double[::1] DepsDt,
-                      bint zero=False, double[::1] eps=None, double multiplier=0.0):
+                      bint zero=False, double[::1] eps=None, double multiplier=0.0,
+                      blocks=None, ghost_rows=None, int nthreads=1):
     """Owen (2014) compatible specific-energy rate from stored pair accelerations.
 
     With time-centred velocities ``v^{1/2} = v + hdt a`` and ``du_ij = (v_j^{1/2} -
@@ -375,14 +411,21 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
     ``eps += multiplier * DepsDt`` follows, unless some result is not finite, in which case
     ``eps`` is left unchanged.
 
+    With ``blocks`` (``spheral._kernels._pair_blocks.pair_blocks``) the pair pass runs
+    block by block on up to ``nthreads`` threads with the same rates for any thread count;
+    the rows flagged in ``ghost_rows`` take no pair sums.
+
     Returns
     -------
     int
         -1, or the index of the first node whose new ``eps`` is not finite.
     """
     cdef Py_ssize_t n = m.shape[0], npairs = pi.shape[0], bad = -1
+    cdef _Sched S
+    cdef const unsigned char* ghost = NULL
     if dim < 1 or dim > 3:
         raise ValueError(f"_sph.compatible_energy: dim must be 1, 2 or 3, got {dim}")
+    _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.compatible_energy", &ghost)
     _check_rows("pj", pj.shape[0], npairs)
     _check_rows("local", local.shape[0], npairs)
     _check_rows("pacc", pacc.shape[0], npairs, pacc.shape[1], dim)
@@ -400,14 +443,14 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
     if npairs > 0 and n > 0:
         with nogil:
             if dim == 1:
-                _compatible_loop(<_D1*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+                _compatible_run(<_D1*> NULL, &S, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
+                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0], ghost)
             elif dim == 2:
-                _compatible_loop(<_D2*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+                _compatible_run(<_D2*> NULL, &S, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
+                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0], ghost)
             else:
-                _compatible_loop(<_D3*> NULL, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0])
+                _compatible_run(<_D3*> NULL, &S, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
+                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0], ghost)
     if n_eps > 0:
         with nogil:
             bad = _increment(&eps[0], &DepsDt[0], multiplier, n_eps)

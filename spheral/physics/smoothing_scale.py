@@ -311,7 +311,7 @@ def zeroth_moment(db, kernel, cm=None, out=None, layout=None):
         np.ascontiguousarray(lay.gather(HFN.H)).reshape(n, dim * dim),
         np.ascontiguousarray(lay.gather(HFN.mass)),
         np.ascontiguousarray(lay.gather(HFN.mass_density)),
-        lay.list_id, out, zero=True)
+        lay.list_id, out, zero=True, **lay.schedule())
     return lay, out
 
 

@@ -54,6 +54,54 @@ class Layout:
         self.all_fluid = all(isinstance(nl, FluidNodeList) for nl in db.node_lists)
         self.dim = db.dim
         self._pairs = None           # pairs(), made once for this map
+        self._ghost_rows = None
+        self._blocks = False         # not yet made (None: the pairs cannot be blocked)
+        self._widest = None          # most blocks of one colour
+
+    def ghost_rows(self):
+        """uint8 per flat node, 1 on the ghost rows (made once per layout, read-only): the
+        rows the blocked pair passes give no pair sums."""
+        if self._ghost_rows is None:
+            g = np.zeros(self.n_total, dtype=np.uint8)
+            for k, nl in enumerate(self.lists):
+                g[self.offsets[k] + nl.n_internal:self.offsets[k + 1]] = 1
+            g.setflags(write=False)
+            self._ghost_rows = g
+        return self._ghost_rows
+
+    def blocks(self):
+        """The pair blocks of the threaded passes (``spheral._kernels._pair_blocks``), made
+        once per layout; None when the pairs cannot be blocked (ghost-ghost pairs), and
+        the passes then take one pass over every pair."""
+        if self._blocks is False:
+            from ..._kernels import _pair_blocks
+
+            pi, pj = self.pairs()
+            b = _pair_blocks.pair_blocks(pi, pj, self.ghost_rows(),
+                                         min_rows=_pair_blocks.MIN_ROWS)
+            if b is not None:
+                b.setflags(write=False)
+            self._blocks = b
+        return self._blocks
+
+    def schedule(self):
+        """``dict(blocks=..., ghost_rows=..., nthreads=...)`` for a pair pass: the blocks
+        (None, unblocked, when there are none), this layout's ghost rows and the threads
+        (``spheral.threads.threads_for``, asked at each call)."""
+        from ...threads import threads_for
+
+        b = self.blocks()
+        if b is None:
+            return {"blocks": None, "ghost_rows": None, "nthreads": 1}
+        if self._widest is None:
+            from ..._kernels import _pair_blocks
+
+            self._widest = _pair_blocks.widest_phase(b)
+        return {"blocks": b, "ghost_rows": self.ghost_rows(),
+                "nthreads": threads_for(self.n_pairs(), self._widest)}
+
+    def n_pairs(self):
+        return int(self.pairs()[0].shape[0])
 
     def pairs(self):
         """``(i, j)`` int64 C-contiguous flat indices of the fluid-fluid pairs (made once

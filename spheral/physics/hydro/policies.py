@@ -175,6 +175,9 @@ class PairAccelerations:
         self.local = np.zeros(0, dtype=np.int8)
         self.node_lists = ()
         self.offsets = np.zeros(1, dtype=np.int64)
+        #: the pair blocks, ghost rows and threads of the pass that wrote them
+        #: (``Layout.schedule``), for the compatible-energy pass over the same pairs
+        self.schedule = _UNBLOCKED
 
     @property
     def values(self):
@@ -230,12 +233,16 @@ class PairAccelerations:
         self.local = other.local.copy()
         self.node_lists = tuple(other.node_lists)
         self.offsets = other.offsets.copy()
+        self.schedule = other.schedule      # read-only arrays: shared
 
     def __len__(self):
         return self._values.shape[0]
 
     def __repr__(self):
         return f"PairAccelerations(npairs={len(self)}, dim={self.dim})"
+
+
+_UNBLOCKED = {"blocks": None, "ghost_rows": None, "nthreads": 1}
 
 
 def _flat(fields, what):
@@ -374,10 +381,11 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         if len(eps_fields) == 1 and conduction[0] is None:
             # one list: the pair pass applies the increment too (check, then write)
             f = eps_fields[0]
-            if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier) >= 0:
+            if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier,
+                                      **pairs.schedule) >= 0:
                 self._raise_nonfinite(state, f, out[:f.node_list.n_internal], multiplier)
             return
-        _sph.compatible_energy(*args, zero=True)
+        _sph.compatible_energy(*args, zero=True, **pairs.schedule)
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
         for r, c in zip(rates, conduction):

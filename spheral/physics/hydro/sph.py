@@ -448,7 +448,8 @@ class SPH(Physics):
         # scatter form: each neighbour's mass spread with its own h, as Spheral's
         # src/SPH/computeSPHSumMassDensity.cc
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
-                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det)
+                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det,
+                         **lay.schedule())
         none = self._buffer("none", (0,))
         generic = []
         for k, nl, s, ni in lay.segments():
@@ -571,6 +572,8 @@ class SPH(Physics):
         if Q.balsara:
             hp.set_fshear(Q.shear_factors(gradQ, H, cs, D))
         hp.set_pacc(pacc)
+        sched = lay.schedule()
+        hp.set_blocks(sched["blocks"], sched["ghost_rows"], sched["nthreads"])
         bad = _sph.run_hydro_pass(hp, n_positive)
         if bad >= 0:
             names = [nl.name for nl in lists
@@ -582,7 +585,7 @@ class SPH(Physics):
             cond = self._out(lay, dfields(HFN.delta_specific_thermal_energy_conduction), (n,),
                              zero=False)    # the pass overwrites every row
             _sph.conduction(pi, pj, D, self.kernel.kind, self.kernel.norm, self.conductivity,
-                            x, H, m, rho, P, eps, cond)
+                            x, H, m, rho, P, eps, cond, **sched)
             if not lay.single:
                 lay.scatter(cond, dfields(HFN.delta_specific_thermal_energy_conduction))
 
@@ -615,6 +618,7 @@ class SPH(Physics):
             pairs.node_lists = lay.names
             pairs.offsets = lay.offsets
             pairs.local = self._unpaired_ghost_pairs(db, lay, pi, pj)
+            pairs.schedule = sched
 
     def _unpaired_ghost_pairs(self, db, lay, pi, pj):
         """Flag the ghost pairs without an exact image pair (local energy accounting).

@@ -1,0 +1,134 @@
+"""Threads of the compiled pair passes.
+
+The SPH package's pair passes (density, hydrodynamics, compatible energy, conduction) and
+the smoothing-scale moments run block by block on up to :func:`get_num_threads` threads
+(OpenMP, where the build had it; see :mod:`spheral._kernels._pair_blocks`). Their results
+are the same bit for bit for every thread count, so the count is only a matter of speed.
+
+The default is the number of cores this process may use (``os.sched_getaffinity``),
+divided by the number of MPI ranks on the same host (at least 1), so that ranks times
+threads do not oversubscribe the machine. The environment variable
+``SPHERAL_NUM_THREADS`` sets it at start-up; :func:`set_num_threads` at any time, also
+between two steps of a run.
+
+A process started by ``fork`` runs its pair passes on one thread (the OpenMP runtime's
+threads do not survive a fork); :func:`set_num_threads` in the child changes that.
+
+``import spheral`` sets ``OMP_WAIT_POLICY=PASSIVE`` unless the variable is set already:
+threads that spin between parallel regions (the runtime's default) made two processes of
+two threads each on a two-core machine 2.0x slower per pass than one thread each; waiting
+passively they take the same time as one thread each, and a single process is as fast.
+
+Examples
+--------
+>>> import spheral as sph
+>>> sph.set_num_threads(1)
+>>> sph.get_num_threads()
+1
+"""
+
+import os
+import warnings
+
+from .errors import SpheralWarning, ValidationError
+
+__all__ = ["ENV", "LOCAL_RANKS_ENV", "PAIRS_PER_THREAD", "get_num_threads", "set_num_threads",
+           "default_num_threads", "available_cores", "ranks_on_host", "threads_for", "openmp"]
+
+ENV = "SPHERAL_NUM_THREADS"
+#: Variables in which MPI launchers give the number of ranks on this host (MPICH's Hydra,
+#: Open MPI, MVAPICH, Cray PALS)
+LOCAL_RANKS_ENV = ("MPI_LOCALNRANKS", "OMPI_COMM_WORLD_LOCAL_SIZE", "MV2_COMM_WORLD_LOCAL_SIZE",
+                   "PALS_LOCAL_SIZE")
+
+#: Fewest pairs per thread for a pass to start threads: below, handing the work out costs
+#: more than it saves (the sums are the same either way)
+PAIRS_PER_THREAD = 8192
+
+_n = None
+
+
+def available_cores():
+    """Cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def ranks_on_host():
+    """MPI ranks on this host: from the launcher's environment, else from MPI when it is
+    already running with more than one rank, else 1."""
+    for name in LOCAL_RANKS_ENV:
+        value = os.environ.get(name, "").strip()
+        if value.isdigit() and int(value) > 0:
+            return int(value)
+    from . import parallel
+
+    if parallel._backend is not None and parallel._backend[1] is not None:
+        comm = parallel._backend[0]
+        if comm.Get_size() > 1:
+            MPI = parallel._backend[1]
+            return max(1, comm.Split_type(MPI.COMM_TYPE_SHARED).Get_size())
+    return 1
+
+
+def default_num_threads():
+    """``SPHERAL_NUM_THREADS`` if set (a positive integer; anything else warns and is
+    ignored), else the available cores over the ranks on this host, at least 1."""
+    value = os.environ.get(ENV, "").strip()
+    if value:
+        if value.isdigit() and int(value) > 0:
+            return int(value)
+        warnings.warn(f"{ENV}={os.environ[ENV]!r} is not a positive integer; ignored",
+                      SpheralWarning, stacklevel=2)
+    return max(1, available_cores() // ranks_on_host())
+
+
+def get_num_threads():
+    """Threads the pair passes use."""
+    global _n
+    if _n is None:
+        _n = default_num_threads()
+    return _n
+
+
+def set_num_threads(n):
+    """Use ``n`` threads (an integer >= 1) in the pair passes from now on.
+
+    Raises
+    ------
+    ValidationError
+        ``n`` is not an integer >= 1.
+    """
+    global _n
+    if isinstance(n, bool) or not isinstance(n, int) and not (
+            hasattr(n, "__index__") and not isinstance(n, float)):
+        raise ValidationError(f"set_num_threads: n must be an integer >= 1, got {n!r}")
+    n = int(n)
+    if n < 1:
+        raise ValidationError(f"set_num_threads: n must be an integer >= 1, got {n!r}")
+    _n = n
+
+
+def threads_for(npairs, widest):
+    """Threads a blocked pass of ``npairs`` pairs runs on when its widest colour has
+    ``widest`` blocks: at most :func:`get_num_threads`, one per :data:`PAIRS_PER_THREAD`
+    pairs and one per block of that colour, at least 1."""
+    return max(1, min(get_num_threads(), int(npairs) // PAIRS_PER_THREAD, int(widest)))
+
+
+def openmp():
+    """True if the pair passes were built with OpenMP (else they run on one thread)."""
+    from ._kernels import _pair_blocks
+
+    return _pair_blocks.openmp()
+
+
+def _after_fork_in_child():
+    global _n
+    _n = 1
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
