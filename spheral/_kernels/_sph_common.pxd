@@ -14,6 +14,7 @@
 
 from libc.math cimport sqrt, fabs, copysign
 from libc.stdint cimport int64_t
+from cython.parallel cimport prange
 
 
 cdef enum:
@@ -58,6 +59,29 @@ cdef struct _Sched:
     const int64_t* phase        # nphase + 1 offsets of each colour in order
     Py_ssize_t nphase
     int nthreads
+
+
+ctypedef void (*_block_fn)(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil
+
+
+cdef inline void _run_blocks(const _Sched* S, _block_fn fn, const void* job,
+                             Py_ssize_t npairs) noexcept nogil:
+    """``fn(job, k0, k1)`` over every pair: once over all of them when unblocked, else
+    colour by colour, each colour's blocks on up to ``S.nthreads`` threads."""
+    cdef Py_ssize_t ph, t, b
+    if S.nb == 0:
+        fn(job, 0, npairs)
+        return
+    for ph in range(S.nphase):
+        if S.nthreads > 1:
+            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
+                            schedule="dynamic", chunksize=1):
+                b = S.order[t]
+                fn(job, S.start[b], S.start[b + 1])
+        else:
+            for t in range(S.phase[ph], S.phase[ph + 1]):
+                b = S.order[t]
+                fn(job, S.start[b], S.start[b + 1])
 
 
 cdef inline int _sched_of(_Sched* S, object blocks, object ghost_rows, int nthreads,

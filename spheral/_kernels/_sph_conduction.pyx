@@ -22,10 +22,8 @@ from libc.math cimport sqrt, fabs
 from libc.stdint cimport int64_t
 from libc.string cimport memset
 
-from cython.parallel cimport prange
-
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _Sched, _sched_of, _BLOCK, _det, _matvec, _norm, _pair_geometry,
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _matvec, _norm, _pair_geometry,
     _check_pairs, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
@@ -70,32 +68,35 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
         k0 += nb
 
 
-cdef void _conduction_run(const Dim* tag, const _Sched* S, Py_ssize_t npairs,
-                          const int64_t* pi, const int64_t* pj, int kind, double norm,
-                          double alpha, const double* x, const double* H, const double* m,
-                          const double* rho, const double* P, const double* eps,
-                          double* out, const unsigned char* ghost) noexcept nogil:
-    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
-    cdef Py_ssize_t b, t, k0
-    cdef int ph
-    if S.nb == 0:
-        _conduction_pairs(tag, npairs, pi, pj, kind, norm, alpha, x, H, m, rho, P, eps, out,
-                          ghost)
-        return
-    for ph in range(S.nphase):
-        if S.nthreads > 1:
-            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
-                            schedule="dynamic", chunksize=1):
-                b = S.order[t]
-                k0 = S.start[b]
-                _conduction_pairs(tag, S.start[b + 1] - k0, pi + k0, pj + k0, kind, norm,
-                                  alpha, x, H, m, rho, P, eps, out, ghost)
-        else:
-            for t in range(S.phase[ph], S.phase[ph + 1]):
-                b = S.order[t]
-                k0 = S.start[b]
-                _conduction_pairs(tag, S.start[b + 1] - k0, pi + k0, pj + k0, kind, norm,
-                                  alpha, x, H, m, rho, P, eps, out, ghost)
+cdef struct _ConductionJob:
+    int dim
+    const int64_t* pi
+    const int64_t* pj
+    int kind
+    double norm
+    double alpha
+    const double* x
+    const double* H
+    const double* m
+    const double* rho
+    const double* P
+    const double* eps
+    double* out
+    const unsigned char* ghost
+
+
+cdef void _conduction_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
+    # the conduction pairs of the job's dimension over pairs k0 .. k1 - 1
+    cdef const _ConductionJob* J = <const _ConductionJob*> job
+    if J.dim == 1:
+        _conduction_pairs(<_D1*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
+                          J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+    elif J.dim == 2:
+        _conduction_pairs(<_D2*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
+                          J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+    else:
+        _conduction_pairs(<_D3*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
+                          J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
 
 
 def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
@@ -126,14 +127,21 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
         return
     cdef const int64_t* ppi = &pi[0] if npairs else NULL
     cdef const int64_t* ppj = &pj[0] if npairs else NULL
+    cdef _ConductionJob J
+    J.dim = dim
+    J.pi = ppi
+    J.pj = ppj
+    J.kind = kind
+    J.norm = norm
+    J.alpha = alpha
+    J.x = &x[0, 0]
+    J.H = &H[0, 0]
+    J.m = &m[0]
+    J.rho = &rho[0]
+    J.P = &P[0]
+    J.eps = &eps[0]
+    J.out = &out[0]
+    J.ghost = ghost
     with nogil:
         memset(&out[0], 0, n * sizeof(double))
-        if dim == 1:
-            _conduction_run(<_D1*> NULL, &S, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
-                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0], ghost)
-        elif dim == 2:
-            _conduction_run(<_D2*> NULL, &S, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
-                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0], ghost)
-        else:
-            _conduction_run(<_D3*> NULL, &S, npairs, ppi, ppj, kind, norm, alpha, &x[0, 0],
-                              &H[0, 0], &m[0], &rho[0], &P[0], &eps[0], &out[0], ghost)
+        _run_blocks(&S, _conduction_block, &J, npairs)

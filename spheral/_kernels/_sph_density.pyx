@@ -28,10 +28,9 @@ from libc.math cimport fabs, sqrt
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
-from cython.parallel cimport prange
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _BLOCK, _det, _norm, _hr_norm,
+    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _norm, _hr_norm,
     _isotropic, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
@@ -164,32 +163,31 @@ cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept no
         etawsum[cur] += sew
 
 
-cdef void _density_block(const Dim* tag, const Geo* geo, const _Density* A, Py_ssize_t k0,
-                         Py_ssize_t k1) noexcept nogil:
-    cdef _Density B = A[0]
-    B.pi = A.pi + k0
-    B.pj = A.pj + k0
+cdef struct _DensityJob:
+    const _Density* A
+    int dim
+    bint iso
+
+
+cdef void _density_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
+    # the density loop of the job's dimension and geometry over pairs k0 .. k1 - 1
+    cdef const _DensityJob* J = <const _DensityJob*> job
+    cdef _Density B = J.A[0]
+    B.pi = J.A.pi + k0
+    B.pj = J.A.pj + k0
     B.npairs = k1 - k0
-    _density_loop(tag, geo, &B)
-
-
-cdef void _density_run(const Dim* tag, const Geo* geo, _Density* A, const _Sched* S) noexcept nogil:
-    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
-    cdef Py_ssize_t b, t
-    cdef int ph
-    if S.nb == 0:
-        _density_loop(tag, geo, A)
-        return
-    for ph in range(S.nphase):
-        if S.nthreads > 1:
-            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
-                            schedule="dynamic", chunksize=1):
-                b = S.order[t]
-                _density_block(tag, geo, A, S.start[b], S.start[b + 1])
+    if J.dim == 1:
+        _density_loop(<_D1*> NULL, <_Tensor*> NULL, &B)
+    elif J.dim == 2:
+        if J.iso:
+            _density_loop(<_D2*> NULL, <_Iso*> NULL, &B)
         else:
-            for t in range(S.phase[ph], S.phase[ph + 1]):
-                b = S.order[t]
-                _density_block(tag, geo, A, S.start[b], S.start[b + 1])
+            _density_loop(<_D2*> NULL, <_Tensor*> NULL, &B)
+    else:
+        if J.iso:
+            _density_loop(<_D3*> NULL, <_Iso*> NULL, &B)
+        else:
+            _density_loop(<_D3*> NULL, <_Tensor*> NULL, &B)
 
 
 cdef void _det_pass(const Dim* tag, Py_ssize_t n, const double* H, double* out) noexcept nogil:
@@ -262,24 +260,18 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     A.etawsum = &etawsum[0]
     A.scatter = scatter
     _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.density_sum", &A.ghost)
-    cdef bint iso
+    cdef _DensityJob J
+    J.A = &A
+    J.dim = dim
     with nogil:
-        iso = _isotropic(dim, n, A.H)
+        J.iso = _isotropic(dim, n, A.H)
         if dim == 1:
             _det_pass(<_D1*> NULL, n, A.H, det)
-            _density_run(<_D1*> NULL, <_Tensor*> NULL, &A, &S)
         elif dim == 2:
             _det_pass(<_D2*> NULL, n, A.H, det)
-            if iso:
-                _density_run(<_D2*> NULL, <_Iso*> NULL, &A, &S)
-            else:
-                _density_run(<_D2*> NULL, <_Tensor*> NULL, &A, &S)
         else:
             _det_pass(<_D3*> NULL, n, A.H, det)
-            if iso:
-                _density_run(<_D3*> NULL, <_Iso*> NULL, &A, &S)
-            else:
-                _density_run(<_D3*> NULL, <_Tensor*> NULL, &A, &S)
+        _run_blocks(&S, _density_block, &J, npairs)
     if own_det:
         free(det)
 
@@ -483,32 +475,31 @@ cdef void _moment_loop(const Dim* tag, const Geo* geo, const _Moment* A) noexcep
         k0 += nb
 
 
-cdef void _moment_block(const Dim* tag, const Geo* geo, const _Moment* A, Py_ssize_t k0,
-                        Py_ssize_t k1) noexcept nogil:
-    cdef _Moment B = A[0]
-    B.pi = A.pi + k0
-    B.pj = A.pj + k0
+cdef struct _MomentJob:
+    const _Moment* A
+    int dim
+    bint iso
+
+
+cdef void _moment_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
+    # the moment loop of the job's dimension and geometry over pairs k0 .. k1 - 1
+    cdef const _MomentJob* J = <const _MomentJob*> job
+    cdef _Moment B = J.A[0]
+    B.pi = J.A.pi + k0
+    B.pj = J.A.pj + k0
     B.npairs = k1 - k0
-    _moment_loop(tag, geo, &B)
-
-
-cdef void _moment_run(const Dim* tag, const Geo* geo, const _Moment* A, const _Sched* S) noexcept nogil:
-    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
-    cdef Py_ssize_t b, t
-    cdef int ph
-    if S.nb == 0:
-        _moment_loop(tag, geo, A)
-        return
-    for ph in range(S.nphase):
-        if S.nthreads > 1:
-            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
-                            schedule="dynamic", chunksize=1):
-                b = S.order[t]
-                _moment_block(tag, geo, A, S.start[b], S.start[b + 1])
+    if J.dim == 1:
+        _moment_loop(<_D1*> NULL, <_Tensor*> NULL, &B)
+    elif J.dim == 2:
+        if J.iso:
+            _moment_loop(<_D2*> NULL, <_Iso*> NULL, &B)
         else:
-            for t in range(S.phase[ph], S.phase[ph + 1]):
-                b = S.order[t]
-                _moment_block(tag, geo, A, S.start[b], S.start[b + 1])
+            _moment_loop(<_D2*> NULL, <_Tensor*> NULL, &B)
+    else:
+        if J.iso:
+            _moment_loop(<_D3*> NULL, <_Iso*> NULL, &B)
+        else:
+            _moment_loop(<_D3*> NULL, <_Tensor*> NULL, &B)
 
 
 def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
@@ -540,7 +531,7 @@ def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int
             memset(&moment[0], 0, n * sizeof(double))
     if npairs == 0 or n == 0:
         return
-    cdef bint iso
+    cdef _MomentJob J
     A.npairs = npairs
     A.pi = &pi[0]
     A.pj = &pj[0]
@@ -553,17 +544,8 @@ def zeroth_moment_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int
     A.lid = &list_id[0]
     A.moment = &moment[0]
     _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.zeroth_moment_sum", &A.ghost)
+    J.A = &A
+    J.dim = dim
     with nogil:
-        iso = _isotropic(dim, n, &H[0, 0])
-        if dim == 1:
-            _moment_run(<_D1*> NULL, <_Tensor*> NULL, &A, &S)
-        elif dim == 2:
-            if iso:
-                _moment_run(<_D2*> NULL, <_Iso*> NULL, &A, &S)
-            else:
-                _moment_run(<_D2*> NULL, <_Tensor*> NULL, &A, &S)
-        else:
-            if iso:
-                _moment_run(<_D3*> NULL, <_Iso*> NULL, &A, &S)
-            else:
-                _moment_run(<_D3*> NULL, <_Tensor*> NULL, &A, &S)
+        J.iso = _isotropic(dim, n, &H[0, 0])
+        _run_blocks(&S, _moment_block, &J, npairs)

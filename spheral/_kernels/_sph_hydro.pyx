@@ -26,10 +26,9 @@
 from libc.math cimport fabs, pow, exp, fmin, fmax, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
-from cython.parallel cimport prange
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
+    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
     _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch
@@ -95,7 +94,6 @@ cdef struct _Hydro:
     double* xsph_w
     double* pacc
     const unsigned char* ghost  # rows that take no pair sums (the blocked passes), or NULL
-    bint tail                   # this call covers every pair: finish the M mirror here
 
 
 cdef struct _JRows:
@@ -112,77 +110,60 @@ cdef struct _JRows:
     double* m
 
 
-cdef void _hydro_block(const Dim* tag, const Feat* feat, const Geo* geo, const _Hydro* A,
-                       Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
-    # the general loop over pairs k0 .. k1 - 1 (one block)
-    cdef int D = sizeof(Dim) // sizeof(double)
-    cdef _Hydro B = A[0]
-    B.pi = A.pi + k0
-    B.pj = A.pj + k0
+cdef struct _HydroJob:
+    const _Hydro* A
+    const double* IN            # the isotropic node records (3D lean loop), or NULL
+    int dim
+    bint full
+    bint iso
+
+
+cdef void _hydro_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
+    # the job's loop (its dimension, features and geometry) over pairs k0 .. k1 - 1
+    cdef const _HydroJob* J = <const _HydroJob*> job
+    cdef _Hydro B = J.A[0]
+    B.pi = J.A.pi + k0
+    B.pj = J.A.pj + k0
     B.npairs = k1 - k0
-    if A.pacc != NULL:
-        B.pacc = A.pacc + k0 * D
-    B.tail = False
-    _hydro_loop(tag, feat, geo, &B)
-
-
-cdef void _hydro_run(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* A,
-                     const _Sched* S) noexcept nogil:
-    # the general loop, unblocked or block by block: the even blocks, then the odd ones
-    # (spheral._kernels._pair_blocks: blocks of one parity write disjoint rows, so each
-    # phase runs its blocks on any number of threads with the same sums)
-    cdef Py_ssize_t b, t
-    cdef int ph
-    if S.nb == 0:
-        _hydro_loop(tag, feat, geo, A)
-        return
-    for ph in range(S.nphase):
-        if S.nthreads > 1:
-            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
-                            schedule="dynamic", chunksize=1):
-                b = S.order[t]
-                _hydro_block(tag, feat, geo, A, S.start[b], S.start[b + 1])
+    if J.A.pacc != NULL:
+        B.pacc = J.A.pacc + k0 * J.dim
+    if J.IN != NULL:
+        _iso_loop(<_D3*> NULL, &B, J.IN)
+    elif J.dim == 1:
+        if J.full:
+            _hydro_loop(<_D1*> NULL, <_Full*> NULL, <_Tensor*> NULL, &B)
         else:
-            for t in range(S.phase[ph], S.phase[ph + 1]):
-                b = S.order[t]
-                _hydro_block(tag, feat, geo, A, S.start[b], S.start[b + 1])
-    if Geo is _Iso:
-        if A.do_M:
-            _mirror_upper(sizeof(Dim) // sizeof(double), A.n, A.Mc)
-
-
-cdef void _iso_block(const Dim* tag, const _Hydro* A, const double* IN, Py_ssize_t k0,
-                     Py_ssize_t k1) noexcept nogil:
-    cdef int D = sizeof(Dim) // sizeof(double)
-    cdef _Hydro B = A[0]
-    B.pi = A.pi + k0
-    B.pj = A.pj + k0
-    B.npairs = k1 - k0
-    if A.pacc != NULL:
-        B.pacc = A.pacc + k0 * D
-    B.tail = False
-    _iso_loop(tag, &B, IN)
-
-
-cdef void _iso_run(const Dim* tag, _Hydro* A, const double* IN, const _Sched* S) noexcept nogil:
-    # the isotropic record loop, unblocked or block by block (as _hydro_run)
-    cdef Py_ssize_t b, t
-    cdef int ph
-    if S.nb == 0:
-        _iso_loop(tag, A, IN)
-        return
-    for ph in range(S.nphase):
-        if S.nthreads > 1:
-            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
-                            schedule="dynamic", chunksize=1):
-                b = S.order[t]
-                _iso_block(tag, A, IN, S.start[b], S.start[b + 1])
+            _hydro_loop(<_D1*> NULL, <_Lean*> NULL, <_Tensor*> NULL, &B)
+    elif J.dim == 2:
+        if J.full:
+            if J.iso:
+                _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Iso*> NULL, &B)
+            else:
+                _hydro_loop(<_D2*> NULL, <_Full*> NULL, <_Tensor*> NULL, &B)
         else:
-            for t in range(S.phase[ph], S.phase[ph + 1]):
-                b = S.order[t]
-                _iso_block(tag, A, IN, S.start[b], S.start[b + 1])
-    if A.do_M:
-        _mirror_upper(sizeof(Dim) // sizeof(double), A.n, A.Mc)
+            if J.iso:
+                _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Iso*> NULL, &B)
+            else:
+                _hydro_loop(<_D2*> NULL, <_Lean*> NULL, <_Tensor*> NULL, &B)
+    else:
+        if J.full:
+            if J.iso:
+                _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Iso*> NULL, &B)
+            else:
+                _hydro_loop(<_D3*> NULL, <_Full*> NULL, <_Tensor*> NULL, &B)
+        else:
+            if J.iso:
+                _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, &B)
+            else:
+                _hydro_loop(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, &B)
+
+
+cdef void _hydro_run(_HydroJob* J, const _Sched* S) noexcept nogil:
+    # the pass over every pair (blocked per S), then the lower triangle of M where the
+    # isotropic loops summed only the upper one
+    _run_blocks(S, _hydro_block, J, J.A.npairs)
+    if (J.IN != NULL or J.iso) and J.A.do_M:
+        _mirror_upper(J.dim, J.A.n, J.A.Mc)
 
 
 cdef Py_ssize_t _prep_pass(const Dim* tag, Py_ssize_t n, const double* omega, double* prep,
@@ -622,9 +603,6 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
         k0 += nb
     if cur >= 0:
         _hydro_flush(tag, A, cur, sV, sE, sDV, sM, sR, sW, sN, sQ, sX, sXW)
-    if Geo is _Iso:
-        if do_M and A.tail:
-            _mirror_upper(D, A.n, Mc)
 
 
 cdef void _mirror_upper(int D, Py_ssize_t n, double* Mc) noexcept nogil:
@@ -976,8 +954,6 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
         k0 += nb
     if cur >= 0:
         _iso_flush(tag, A, cur, sV, sE, sDV, sM, sR, sW, sN, sQ)
-    if do_M and A.tail:
-        _mirror_upper(D, A.n, Mc)
 
 
 cdef inline void _iso_flush(const Dim* tag, _Hydro* A, int64_t i, const double* sV,
@@ -1316,7 +1292,7 @@ cdef Py_ssize_t _sph_pairs(HydroPass p, Py_ssize_t n_positive) except -2:
     A.xsph_w = &xsph_w[0] if xsph else NULL
     A.pacc = &pacc[0, 0] if compatible and npairs else NULL
     cdef _Sched S
-    A.tail = True
+    cdef _HydroJob J
     _sched_of(&S, p.blocks if p.blocked else None, p.ghost_rows, p.nthreads, n, npairs,
               "_sph.sph_pairs", &A.ghost)
     cdef bint full = balsara or limiter or A.tensile or xsph
@@ -1340,7 +1316,12 @@ cdef Py_ssize_t _sph_pairs(HydroPass p, Py_ssize_t n_positive) except -2:
         if try_iso:
             iso = _iso_prep(<_D3*> NULL, n, &omega[0], IN, &A, n_positive, &nonpositive) == n
             if iso and not nonpositive:
-                _iso_run(<_D3*> NULL, &A, IN, &S)
+                J.A = &A
+                J.IN = IN
+                J.dim = 3
+                J.full = False
+                J.iso = True
+                _hydro_run(&J, &S)
             if not iso or nonpositive:
                 # anisotropic H, or a density to report: the general path
                 prep = <double*> malloc(3 * n * sizeof(double))
@@ -1366,40 +1347,18 @@ cdef void _general(int dim, bint full, Py_ssize_t n, const double* omega, double
                    const _Sched* S) noexcept nogil:
     """The general loop (any dimension, geometry and feature set), after its node pass;
     ``bad`` is the node pass's density check (the loop is skipped if >= 0)."""
-    cdef bint iso = _isotropic(dim, n, A.H)
+    cdef _HydroJob J
     if dim == 1:
         bad[0] = _prep_pass(<_D1*> NULL, n, omega, prep, A, n_positive)
-        if bad[0] >= 0:
-            pass
-        elif full:
-            _hydro_run(<_D1*> NULL, <_Full*> NULL, <_Tensor*> NULL, A, S)
-        else:
-            _hydro_run(<_D1*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A, S)
     elif dim == 2:
         bad[0] = _prep_pass(<_D2*> NULL, n, omega, prep, A, n_positive)
-        if bad[0] >= 0:
-            pass
-        elif full:
-            if iso:
-                _hydro_run(<_D2*> NULL, <_Full*> NULL, <_Iso*> NULL, A, S)
-            else:
-                _hydro_run(<_D2*> NULL, <_Full*> NULL, <_Tensor*> NULL, A, S)
-        else:
-            if iso:
-                _hydro_run(<_D2*> NULL, <_Lean*> NULL, <_Iso*> NULL, A, S)
-            else:
-                _hydro_run(<_D2*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A, S)
     else:
         bad[0] = _prep_pass(<_D3*> NULL, n, omega, prep, A, n_positive)
-        if bad[0] >= 0:
-            pass
-        elif full:
-            if iso:
-                _hydro_run(<_D3*> NULL, <_Full*> NULL, <_Iso*> NULL, A, S)
-            else:
-                _hydro_run(<_D3*> NULL, <_Full*> NULL, <_Tensor*> NULL, A, S)
-        else:
-            if iso:
-                _hydro_run(<_D3*> NULL, <_Lean*> NULL, <_Iso*> NULL, A, S)
-            else:
-                _hydro_run(<_D3*> NULL, <_Lean*> NULL, <_Tensor*> NULL, A, S)
+    if bad[0] >= 0:
+        return
+    J.A = A
+    J.IN = NULL
+    J.dim = dim
+    J.full = full
+    J.iso = dim > 1 and _isotropic(dim, n, A.H)
+    _hydro_run(&J, S)

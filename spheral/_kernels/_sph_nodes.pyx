@@ -14,10 +14,8 @@ from libc.math cimport sqrt, fabs, isfinite, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.string cimport memset
 
-from cython.parallel cimport prange
-
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _Sched, _sched_of, _det, _inverse, _max, _sgn_nb, _times, _check_rows)
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _det, _inverse, _max, _sgn_nb, _times, _check_rows)
 
 
 cdef inline void _votes_of(const int D, Py_ssize_t i, const double* H, const double* rho,
@@ -326,35 +324,34 @@ cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
         DepsDt[cur] += si
 
 
-cdef void _compatible_run(const Dim* tag, const _Sched* S, Py_ssize_t npairs,
-                          const int64_t* pi, const int64_t* pj, const double* m,
-                          const double* v, const double* a_tot, const double* DepsDt0,
-                          const double* pacc, const signed char* local, double hdt,
-                          double* DepsDt, const unsigned char* ghost) noexcept nogil:
-    # unblocked, or the even blocks then the odd ones (spheral._kernels._pair_blocks)
-    cdef int D = sizeof(Dim) // sizeof(double)
-    cdef Py_ssize_t b, t, k0, k1
-    cdef int ph
-    if S.nb == 0:
-        _compatible_loop(tag, npairs, pi, pj, m, v, a_tot, DepsDt0, pacc, local, hdt, DepsDt,
-                         ghost)
-        return
-    for ph in range(S.nphase):
-        if S.nthreads > 1:
-            for t in prange(S.phase[ph], S.phase[ph + 1], num_threads=S.nthreads,
-                            schedule="dynamic", chunksize=1):
-                b = S.order[t]
-                k0 = S.start[b]
-                k1 = S.start[b + 1]
-                _compatible_loop(tag, k1 - k0, pi + k0, pj + k0, m, v, a_tot, DepsDt0,
-                                 pacc + k0 * D, local + k0, hdt, DepsDt, ghost)
-        else:
-            for t in range(S.phase[ph], S.phase[ph + 1]):
-                b = S.order[t]
-                k0 = S.start[b]
-                k1 = S.start[b + 1]
-                _compatible_loop(tag, k1 - k0, pi + k0, pj + k0, m, v, a_tot, DepsDt0,
-                                 pacc + k0 * D, local + k0, hdt, DepsDt, ghost)
+cdef struct _CompatibleJob:
+    int dim
+    const int64_t* pi
+    const int64_t* pj
+    const double* m
+    const double* v
+    const double* a_tot
+    const double* DepsDt0
+    const double* pacc
+    const signed char* local
+    double hdt
+    double* DepsDt
+    const unsigned char* ghost
+
+
+cdef void _compatible_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
+    # the compatible-energy loop of the job's dimension over pairs k0 .. k1 - 1
+    cdef const _CompatibleJob* J = <const _CompatibleJob*> job
+    cdef int D = J.dim
+    if D == 1:
+        _compatible_loop(<_D1*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.m, J.v, J.a_tot,
+                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost)
+    elif D == 2:
+        _compatible_loop(<_D2*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.m, J.v, J.a_tot,
+                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost)
+    else:
+        _compatible_loop(<_D3*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.m, J.v, J.a_tot,
+                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost)
 
 
 cdef bint _increment_finite(const double* f, const double* df, double m,
@@ -440,17 +437,22 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
     if zero and n > 0:
         with nogil:
             memset(&DepsDt[0], 0, n * sizeof(double))
+    cdef _CompatibleJob J
     if npairs > 0 and n > 0:
+        J.dim = dim
+        J.pi = &pi[0]
+        J.pj = &pj[0]
+        J.m = &m[0]
+        J.v = &v[0, 0]
+        J.a_tot = &a_tot[0, 0]
+        J.DepsDt0 = &DepsDt0[0]
+        J.pacc = &pacc[0, 0]
+        J.local = &local[0]
+        J.hdt = hdt
+        J.DepsDt = &DepsDt[0]
+        J.ghost = ghost
         with nogil:
-            if dim == 1:
-                _compatible_run(<_D1*> NULL, &S, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0], ghost)
-            elif dim == 2:
-                _compatible_run(<_D2*> NULL, &S, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0], ghost)
-            else:
-                _compatible_run(<_D3*> NULL, &S, npairs, &pi[0], &pj[0], &m[0], &v[0, 0], &a_tot[0, 0],
-                                 &DepsDt0[0], &pacc[0, 0], &local[0], hdt, &DepsDt[0], ghost)
+            _run_blocks(&S, _compatible_block, &J, npairs)
     if n_eps > 0:
         with nogil:
             bad = _increment(&eps[0], &DepsDt[0], multiplier, n_eps)
