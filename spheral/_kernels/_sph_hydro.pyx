@@ -110,6 +110,34 @@ cdef struct _JRows:
     double* m
 
 
+cdef inline void _j_rows(_JRows* jt, const _Hydro* A, int64_t j, int D,
+                         double* sink) noexcept nogil:
+    # where a pair's node-j sums go: node j's rows, or the sink (48 doubles, never read)
+    # for a row that takes none (a ghost, in the blocked passes) and for a feature off
+    if A.ghost != NULL and A.ghost[j]:
+        jt.w = &sink[0]
+        jt.n = &sink[1]
+        jt.r = &sink[2]
+        jt.q = &sink[3]
+        jt.e = &sink[4]
+        jt.xw = &sink[5]
+        jt.v = &sink[8]
+        jt.xv = &sink[12]
+        jt.dv = &sink[16]
+        jt.m = &sink[32]
+    else:
+        jt.w = &A.wsum[j]
+        jt.n = &A.nneigh[j]
+        jt.r = &A.rho_sum[j] if A.do_rho else &sink[2]
+        jt.q = &A.max_q[j]
+        jt.e = &A.DepsDt[j]
+        jt.xw = &A.xsph_w[j] if A.xsph else &sink[5]
+        jt.v = &A.DvDt[j * D]
+        jt.xv = &A.xsph_dv[j * D] if A.xsph else &sink[12]
+        jt.dv = &A.DvDx[j * D * D]
+        jt.m = &A.Mc[j * D * D] if A.do_M else &sink[32]
+
+
 cdef struct _HydroJob:
     const _Hydro* A
     const double* IN            # the isotropic node records (3D lean loop), or NULL
@@ -491,30 +519,7 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
             gWj = &bgj[3 * p]
             Ai = bA[2 * p]
             Aj = bA[2 * p + 1]
-            # node j's sums: its rows, or the sink for a row that takes none (a ghost in
-            # the blocked passes)
-            if ghost != NULL and ghost[j]:
-                jt.w = &sink[0]
-                jt.n = &sink[1]
-                jt.r = &sink[2]
-                jt.q = &sink[3]
-                jt.e = &sink[4]
-                jt.xw = &sink[5]
-                jt.v = &sink[8]
-                jt.xv = &sink[12]
-                jt.dv = &sink[16]
-                jt.m = &sink[32]
-            else:
-                jt.w = &wsum[j]
-                jt.n = &nneigh[j]
-                jt.r = &rho_sum[j] if do_rho else &sink[2]
-                jt.q = &max_q[j]
-                jt.e = &DepsDt[j]
-                jt.xw = &xsph_w[j] if xsph else &sink[5]
-                jt.v = &DvDt[j * D]
-                jt.xv = &xsph_dv[j * D] if xsph else &sink[12]
-                jt.dv = &DvDx[j * D * D]
-                jt.m = &Mc[j * D * D] if do_M else &sink[32]
+            _j_rows(&jt, A, j, D, sink)
 
             # neighbour statistics (ideal H), the density sum, the largest viscous pressure
             sW += bw[2 * p]
@@ -888,25 +893,7 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
             cj = bc[2 * p + 1]
             Ai = bA[2 * p]
             Aj = bA[2 * p + 1]
-            # node j's sums: its rows, or the sink (see the general loop)
-            if ghost != NULL and ghost[j]:
-                jt.w = &sink[0]
-                jt.n = &sink[1]
-                jt.r = &sink[2]
-                jt.q = &sink[3]
-                jt.e = &sink[4]
-                jt.v = &sink[8]
-                jt.dv = &sink[16]
-                jt.m = &sink[32]
-            else:
-                jt.w = &wsum[j]
-                jt.n = &nneigh[j]
-                jt.r = &rho_sum[j] if do_rho else &sink[2]
-                jt.q = &max_q[j]
-                jt.e = &DepsDt[j]
-                jt.v = &DvDt[j * D]
-                jt.dv = &DvDx[j * D * D]
-                jt.m = &Mc[j * D * D] if do_M else &sink[32]
+            _j_rows(&jt, A, j, D, sink)
 
             # neighbour statistics (ideal H), the density sum, the largest viscous pressure
             sW += bw[2 * p]
