@@ -57,6 +57,7 @@ class Layout:
         self._ghost_rows = None
         self._blocks = False         # not yet made (None: the pairs cannot be blocked)
         self._widest = None          # most blocks of one colour
+        self._schedule = None        # (thread count, schedule()) of the last call
 
     def ghost_rows(self):
         """uint8 per flat node, 1 on the ghost rows (made once per layout, read-only): the
@@ -88,17 +89,25 @@ class Layout:
         """``dict(blocks=..., ghost_rows=..., nthreads=...)`` for a pair pass: the blocks
         (None, unblocked, when there are none), this layout's ghost rows and the threads
         (``spheral.threads.threads_for``, asked at each call)."""
-        from ...threads import threads_for
+        from ... import threads
 
+        want = threads._n
+        cached = self._schedule
+        if cached is not None and cached[0] == want and want is not None:
+            return cached[1]
         b = self.blocks()
         if b is None:
-            return {"blocks": None, "ghost_rows": None, "nthreads": 1}
-        if self._widest is None:
-            from ..._kernels import _pair_blocks
+            sched = {"blocks": None, "ghost_rows": None, "nthreads": 1}
+        else:
+            if self._widest is None:
+                from ..._kernels import _pair_blocks
 
-            self._widest = _pair_blocks.widest_phase(b)
-        return {"blocks": b, "ghost_rows": self.ghost_rows(),
-                "nthreads": threads_for(self.n_pairs(), self._widest)}
+                self._widest = _pair_blocks.widest_phase(b)
+            sched = {"blocks": b, "ghost_rows": self.ghost_rows(),
+                     "nthreads": threads.threads_for(self.n_pairs(), self._widest)}
+        # kept while the thread count stays what it was (a pass reads it, never writes)
+        self._schedule = (threads._n, sched)
+        return sched
 
     def n_pairs(self):
         return int(self.pairs()[0].shape[0])
