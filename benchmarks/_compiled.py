@@ -58,7 +58,20 @@ def _build(name, source, out):
 
 
 def load(name):
-    """The module built from ``benchmarks/<name>.pyx``, compiled on the first call."""
+    """The module built from ``benchmarks/<name>.pyx``, compiled on the first call.
+
+    Raises
+    ------
+    RuntimeError
+        Cython or setuptools is not installed (both come with the test extras).
+    """
+    try:
+        import Cython  # noqa: F401
+        import setuptools  # noqa: F401
+    except ImportError as exc:
+        raise RuntimeError(f"the benchmark module {name} is built on first use and needs "
+                           f"Cython and setuptools ({exc}); pip install -e '.[test]' "
+                           "installs both") from None
     source = HERE / f"{name}.pyx"
     out = BUILD / _key(source)
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
