@@ -9,6 +9,8 @@ renumbered. With a single fluid node list the flat arrays are the fields' own st
 
 import numpy as np
 
+from ... import threads as _threads
+from ..._kernels import _pair_blocks
 from ...errors import PhysicsError
 from ...nodes import FluidNodeList
 
@@ -31,6 +33,9 @@ def _list_ids(sizes):
             _LIST_IDS.clear()
         _LIST_IDS[key] = ids
     return ids
+
+
+_UNBLOCKED = {"blocks": None, "ghost_rows": None, "nthreads": 1}
 
 
 class Layout:
@@ -72,14 +77,17 @@ class Layout:
 
     def blocks(self):
         """The pair blocks of the threaded passes (``spheral._kernels._pair_blocks``), made
-        once per layout; None when the pairs cannot be blocked (ghost-ghost pairs), and
-        the passes then take one pass over every pair."""
+        once per layout; None when the pairs cannot be blocked (ghost-ghost pairs) or are
+        fewer than two threads' worth (``2 * spheral.threads.PAIRS_PER_THREAD``), and the
+        passes then take one pass over every pair, as before threads."""
         if self._blocks is False:
-            from ..._kernels import _pair_blocks
-
             pi, pj = self.pairs()
-            b = _pair_blocks.pair_blocks(pi, pj, self.ghost_rows(),
-                                         min_rows=_pair_blocks.MIN_ROWS)
+            b = None
+            # a problem too small for two threads never runs on more than one: it keeps
+            # the single pass (and its bits), whatever the thread count
+            if pi.shape[0] >= 2 * _threads.PAIRS_PER_THREAD:
+                b = _pair_blocks.pair_blocks(pi, pj, self.ghost_rows(),
+                                             min_rows=_pair_blocks.MIN_ROWS)
             if b is not None:
                 b.setflags(write=False)
             self._blocks = b
@@ -89,24 +97,20 @@ class Layout:
         """``dict(blocks=..., ghost_rows=..., nthreads=...)`` for a pair pass: the blocks
         (None, unblocked, when there are none), this layout's ghost rows and the threads
         (``spheral.threads.threads_for``, asked at each call)."""
-        from ... import threads
-
-        want = threads._n
+        want = _threads._n
         cached = self._schedule
         if cached is not None and cached[0] == want and want is not None:
             return cached[1]
         b = self.blocks()
         if b is None:
-            sched = {"blocks": None, "ghost_rows": None, "nthreads": 1}
+            sched = _UNBLOCKED
         else:
             if self._widest is None:
-                from ..._kernels import _pair_blocks
-
                 self._widest = _pair_blocks.widest_phase(b)
             sched = {"blocks": b, "ghost_rows": self.ghost_rows(),
-                     "nthreads": threads.threads_for(self.n_pairs(), self._widest)}
+                     "nthreads": _threads.threads_for(self.n_pairs(), self._widest)}
         # kept while the thread count stays what it was (a pass reads it, never writes)
-        self._schedule = (threads._n, sched)
+        self._schedule = (_threads._n, sched)
         return sched
 
     def n_pairs(self):
