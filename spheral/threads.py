@@ -11,10 +11,14 @@ threads do not oversubscribe the machine. The environment variable
 ``SPHERAL_NUM_THREADS`` sets it at start-up; :func:`set_num_threads` at any time, also
 between two steps of a run.
 
-A process started by ``fork`` runs its pair passes on one thread (the OpenMP runtime's
-threads do not survive a fork); :func:`set_num_threads` in the child changes that.
+A process started by ``fork`` runs its pair passes on one thread: GNU OpenMP's threads do
+not survive a fork, and a parallel region in a child forked after the parent used threads
+can hang, so raising the count there is at the caller's risk (start workers with
+``multiprocessing``'s "spawn" or "forkserver" instead).
 
-``import spheral`` sets ``OMP_WAIT_POLICY=PASSIVE`` unless the variable is set already:
+``import spheral`` sets ``OMP_WAIT_POLICY=PASSIVE`` unless the variable is set already (it
+has no effect when another library loaded an OpenMP runtime first, and processes started
+from this one inherit it):
 threads that spin between parallel regions (the runtime's default) made two processes of
 two threads each on a two-core machine 2.0x slower per pass than one thread each; waiting
 passively they take the same time as one thread each, and a single process is as fast.
@@ -37,9 +41,9 @@ __all__ = ["ENV", "LOCAL_RANKS_ENV", "PAIRS_PER_THREAD", "get_num_threads", "set
 
 ENV = "SPHERAL_NUM_THREADS"
 #: Variables in which MPI launchers give the number of ranks on this host (MPICH's Hydra,
-#: Open MPI, MVAPICH, Cray PALS)
+#: Open MPI, MVAPICH, Cray PALS, Slurm when every node runs the same number of tasks)
 LOCAL_RANKS_ENV = ("MPI_LOCALNRANKS", "OMPI_COMM_WORLD_LOCAL_SIZE", "MV2_COMM_WORLD_LOCAL_SIZE",
-                   "PALS_LOCAL_SIZE")
+                   "PALS_LOCAL_SIZE", "SLURM_NTASKS_PER_NODE")
 
 #: Fewest pairs per thread for a pass to start threads: below, handing the work out costs
 #: more than it saves (the sums are the same either way)
@@ -57,8 +61,9 @@ def available_cores():
 
 
 def ranks_on_host():
-    """MPI ranks on this host: from the launcher's environment, else from MPI when it is
-    already running with more than one rank, else 1."""
+    """MPI ranks on this host: from the launcher's environment, else, when MPI is already
+    running with more than one rank, all of them (the count of one host would need a
+    collective call, which the ranks need not all reach together), else 1."""
     for name in LOCAL_RANKS_ENV:
         value = os.environ.get(name, "").strip()
         if value.isdigit() and int(value) > 0:
@@ -66,10 +71,7 @@ def ranks_on_host():
     from . import parallel
 
     if parallel._backend is not None and parallel._backend[1] is not None:
-        comm = parallel._backend[0]
-        if comm.Get_size() > 1:
-            MPI = parallel._backend[1]
-            return max(1, comm.Split_type(MPI.COMM_TYPE_SHARED).Get_size())
+        return max(1, parallel._backend[0].Get_size())
     return 1
 
 

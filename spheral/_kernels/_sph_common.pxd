@@ -115,6 +115,13 @@ cdef inline int _sched_of(_Sched* S, object blocks, object ghost_rows, int nthre
     if (nb < 1 or nc < 1 or b.shape[0] != 4 + 2 * nb + nc or b[2] != 0
             or b[2 + nb] != npairs or b[3 + 2 * nb] != 0 or b[3 + 2 * nb + nc] != nb):
         raise ValueError(f"{owner}: the blocks do not cover the {npairs} pairs")
+    cdef Py_ssize_t k
+    for k in range(nb):                 # the starts grow, the order is in range
+        if b[3 + k] < b[2 + k] or b[3 + nb + k] < 0 or b[3 + nb + k] >= nb:
+            raise ValueError(f"{owner}: the blocks are not a schedule of pair_blocks")
+    for k in range(nc):
+        if b[4 + 2 * nb + k] < b[3 + 2 * nb + k]:
+            raise ValueError(f"{owner}: the blocks are not a schedule of pair_blocks")
     S.nb = nb
     S.start = &b[2]
     S.order = &b[3 + nb]

@@ -106,6 +106,7 @@ import numpy as np
 from spheral._kernels import _eos
 from spheral._kernels import _sph
 from spheral._kernels import _policy_ops as _c
+import spheral.threads as _threads
 
 cdef enum:
     K_PYTHON = 0
@@ -245,7 +246,7 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     # SpecificThermalEnergyPolicy.update for one fluid node list without a conduction
     # rate: its lookups and checks, the ghost refresh of velocity it asks its package
     # for, and the compiled pair pass that applies the increment (check, then write)
-    cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh, sched
+    cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh, sched, nt
     cdef list keys
     cdef str name, eps_prefix = "specific thermal energy|"
     cdef Py_ssize_t n_total
@@ -280,11 +281,14 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     out = policy._rate_buffer(n_total)
     # looked up on _sph at each call, where the benchmarks time it as the energy pass
     sched = pairs.schedule
+    nt = sched["nthreads"]
+    if nt > 1 and (_threads._n is None or _threads._n < nt):
+        nt = 1 if _threads._n is None else _threads._n      # fewer now (a forked child)
     return _sph.compatible_energy(pairs.i, pairs.j, vel._data.shape[1], mass._data, vel._data,
                               acc._data, rate._data, pairs._values, pairs.local, 0.5 * m, out,
                               zero=True, eps=f._data[:nl._n_internal], multiplier=m,
                               blocks=sched["blocks"], ghost_rows=sched["ghost_rows"],
-                              nthreads=sched["nthreads"]) < 0
+                              nthreads=nt) < 0
 
 
 def apply_compiled(list order, object state, object derivs, double multiplier, double t,

@@ -199,6 +199,12 @@ def test_blocks_that_do_not_cover_the_pairs_are_refused():
         _sph.density_sum(pi, pj, 1, kernel.kind, kernel.norm, d["x"], d["H"], d["m"],
                          d["lid"], np.zeros(n), np.zeros(n), np.zeros(n), zero=True,
                          blocks=bad, ghost_rows=ghost, nthreads=2)
+    bad = blocks.copy()
+    bad[3 + int(bad[0])] = int(bad[0])   # a block number out of range in the colour order
+    with pytest.raises(ValueError, match="not a schedule"):
+        _sph.density_sum(pi, pj, 1, kernel.kind, kernel.norm, d["x"], d["H"], d["m"],
+                         d["lid"], np.zeros(n), np.zeros(n), np.zeros(n), zero=True,
+                         blocks=bad, ghost_rows=ghost, nthreads=2)
     with pytest.raises(ValueError, match="ghost_rows"):
         _sph.density_sum(pi, pj, 1, kernel.kind, kernel.norm, d["x"], d["H"], d["m"],
                          d["lid"], np.zeros(n), np.zeros(n), np.zeros(n), zero=True,

@@ -159,3 +159,37 @@ def test_a_forked_child_runs_on_one_thread():
         assert got == 1 and threads.get_num_threads() == 3
     finally:
         threads.set_num_threads(n)
+
+
+def test_ranks_on_the_host_need_no_collective_call(monkeypatch):
+    """Under a running MPI without a launcher variable, the ranks are counted without a
+    call every rank must make (a rank whose pairs never thread would not make it)."""
+    from spheral import parallel
+
+    class Comm:
+        def Get_size(self):
+            return 4
+
+        def Split_type(self, *a):                      # pragma: no cover - must not run
+            raise AssertionError("collective call")
+
+    for name in threads.LOCAL_RANKS_ENV:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(parallel, "_backend", (Comm(), object()))
+    assert threads.ranks_on_host() == 4
+
+
+def test_pair_accelerations_take_no_more_threads_than_the_process_has_now():
+    """A schedule stored with the pair accelerations (3 threads at the evaluation) runs on
+    the count the process has at the update, as in a child forked between the two."""
+    from spheral.physics.hydro.policies import _current
+
+    n = threads.get_num_threads()
+    try:
+        stored = {"blocks": np.zeros(1), "ghost_rows": np.zeros(1), "nthreads": 3}
+        threads.set_num_threads(1)
+        assert _current(stored)["nthreads"] == 1
+        threads.set_num_threads(4)
+        assert _current(stored) is stored
+    finally:
+        threads.set_num_threads(n)

@@ -10,6 +10,8 @@ energy is conserved to round-off.
 
 import numpy as np
 
+from ... import threads as _threads
+
 from ..._kernels import _eos
 from ..._kernels import _policy_ops as _ops
 from ...eos import _flat_same, fused_form_of
@@ -245,6 +247,15 @@ class PairAccelerations:
 _UNBLOCKED = {"blocks": None, "ghost_rows": None, "nthreads": 1}
 
 
+def _current(schedule):
+    """``schedule`` with no more threads than the process uses now (a forked child runs
+    on one, see spheral.threads, even with pair accelerations evaluated before the fork)."""
+    n = _threads._n
+    if schedule["nthreads"] > 1 and (n is None or n < schedule["nthreads"]):
+        return dict(schedule, nthreads=1 if n is None else n)
+    return schedule
+
+
 def _flat(fields, what):
     """Concatenate ``all_values`` of fields (no copy for a single field)."""
     if len(fields) == 1:
@@ -382,10 +393,10 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             # one list: the pair pass applies the increment too (check, then write)
             f = eps_fields[0]
             if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier,
-                                      **pairs.schedule) >= 0:
+                                      **_current(pairs.schedule)) >= 0:
                 self._raise_nonfinite(state, f, out[:f.node_list.n_internal], multiplier)
             return
-        _sph.compatible_energy(*args, zero=True, **pairs.schedule)
+        _sph.compatible_energy(*args, zero=True, **_current(pairs.schedule))
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
         for r, c in zip(rates, conduction):
