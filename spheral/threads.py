@@ -120,6 +120,20 @@ def threads_for(npairs, widest):
     return max(1, min(get_num_threads(), int(npairs) // PAIRS_PER_THREAD, int(widest)))
 
 
+#: the schedule of a pass that runs once over every pair, on one thread
+_UNBLOCKED = {"blocks": None, "ghost_rows": None, "nthreads": 1}
+
+
+def _at_most_now(schedule):
+    """``schedule`` (a pass's ``blocks``, ``ghost_rows``, ``nthreads``) with no more threads
+    than the process uses now: a schedule kept from an earlier evaluation (the pair
+    accelerations') runs on one thread in a child forked since."""
+    n = _n
+    if schedule["nthreads"] > 1 and (n is None or n < schedule["nthreads"]):
+        return dict(schedule, nthreads=1 if n is None else n)
+    return schedule
+
+
 def openmp():
     """True if the pair passes were built with OpenMP (else they run on one thread)."""
     from ._kernels import _pair_blocks

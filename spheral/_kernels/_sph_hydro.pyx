@@ -28,8 +28,8 @@ from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _matvec_norm, _norm, _isotropic,
-    _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
+    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det,
+    _matvec_norm, _norm, _isotropic, _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch
 
@@ -325,13 +325,6 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
     cdef const double* cs = A.cs
     cdef const int64_t* lid = A.lid
     cdef const double* prep = A.prep
-    cdef double* DvDt = A.DvDt
-    cdef double* DepsDt = A.DepsDt
-    cdef double* DvDx = A.DvDx
-    cdef double* Mc = A.Mc
-    cdef double* wsum = A.wsum
-    cdef double* nneigh = A.nneigh
-    cdef double* max_q = A.max_q
     cdef double eps2 = A.eps2
     cdef bint do_M = A.do_M, do_rho = A.do_rho, limiter = A.limiter, tensile = A.tensile
     cdef bint balsara = A.balsara, xsph = A.xsph, compatible = A.compatible
@@ -341,14 +334,10 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
     cdef const double* fshear = A.fshear
     cdef const double* G = A.G
     cdef const double* P = A.P
-    cdef double* rho_sum = A.rho_sum
     cdef double* pacc = A.pacc
-    cdef double* xsph_w = A.xsph_w
-    cdef double* xsph_dv = A.xsph_dv
     cdef int kind = A.kind
     cdef double norm = A.norm
     cdef Py_ssize_t npairs = A.npairs
-    cdef const unsigned char* ghost = A.ghost
     cdef _JRows jt
     cdef double sink[48]                # node-j sums of rows that take none (never read)
     for a in range(48):
@@ -789,18 +778,9 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
     cdef bint linear = A.linear, quadratic = A.quadratic
     cdef double Cl = A.Cl, Cq = A.Cq
     cdef double* pacc = A.pacc
-    cdef double* DvDt = A.DvDt
-    cdef double* DepsDt = A.DepsDt
-    cdef double* DvDx = A.DvDx
-    cdef double* Mc = A.Mc
-    cdef double* wsum = A.wsum
-    cdef double* nneigh = A.nneigh
-    cdef double* max_q = A.max_q
-    cdef double* rho_sum = A.rho_sum
     cdef int kind = A.kind
     cdef double norm = A.norm
     cdef Py_ssize_t npairs = A.npairs
-    cdef const unsigned char* ghost = A.ghost
     cdef _JRows jt
     cdef double sink[48]                # node-j sums of rows that take none (never read)
     for a in range(48):
@@ -1080,8 +1060,7 @@ cdef class HydroPass:
     cdef const double[::1] m, rho, P, cs, omega, fshear
     cdef double[:, ::1] DvDt, DvDx, Mc, xsph_dv, pacc
     cdef double[::1] DepsDt, rho_sum, wsum, nneigh, max_q, xsph_w
-    cdef object blocks, ghost_rows
-    cdef bint blocked
+    cdef object blocks, ghost_rows      # the schedule (None: one pass over every pair)
     cdef int nthreads
     cdef object _none1, _none2, _noneD    # zero-row stand-ins for the features that are off
 
@@ -1108,7 +1087,6 @@ cdef class HydroPass:
         self.xsph = xsph
         self.compatible = compatible
         self.bound = False
-        self.blocked = False
         self.blocks = None
         self.ghost_rows = None
         self.nthreads = 1
@@ -1160,13 +1138,9 @@ cdef class HydroPass:
         over the bound pairs, ``ghost_rows`` uint8 per node: 1 for a row that takes no
         pair sums) on up to ``nthreads`` threads, with the same sums for every thread
         count; ``blocks=None`` runs one pass over every pair, as before."""
-        if blocks is None:
-            self.blocked = False
-            return
         self.blocks = blocks
         self.ghost_rows = ghost_rows
         self.nthreads = max(1, nthreads)
-        self.blocked = True
 
     def set_fshear(self, fshear):
         """Rebind the Balsara shear factors (computed per evaluation)."""
@@ -1280,8 +1254,7 @@ cdef Py_ssize_t _sph_pairs(HydroPass p, Py_ssize_t n_positive) except -2:
     A.pacc = &pacc[0, 0] if compatible and npairs else NULL
     cdef _Sched S
     cdef _HydroJob J
-    _sched_of(&S, p.blocks if p.blocked else None, p.ghost_rows, p.nthreads, n, npairs,
-              "_sph.sph_pairs", &A.ghost)
+    _sched_of(&S, p.blocks, p.ghost_rows, p.nthreads, n, npairs, "_sph.sph_pairs", &A.ghost)
     cdef bint full = balsara or limiter or A.tensile or xsph
     cdef bint iso = False, nonpositive = False, nomem = False
     cdef Py_ssize_t bad = -1

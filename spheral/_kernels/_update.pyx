@@ -246,7 +246,7 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     # SpecificThermalEnergyPolicy.update for one fluid node list without a conduction
     # rate: its lookups and checks, the ghost refresh of velocity it asks its package
     # for, and the compiled pair pass that applies the increment (check, then write)
-    cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh, sched, nt
+    cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh, sched
     cdef list keys
     cdef str name, eps_prefix = "specific thermal energy|"
     cdef Py_ssize_t n_total
@@ -280,15 +280,12 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
         refresh([vel])
     out = policy._rate_buffer(n_total)
     # looked up on _sph at each call, where the benchmarks time it as the energy pass
-    sched = pairs.schedule
-    nt = sched["nthreads"]
-    if nt > 1 and (_threads._n is None or _threads._n < nt):
-        nt = 1 if _threads._n is None else _threads._n      # fewer now (a forked child)
+    sched = _threads._at_most_now(pairs.schedule)
     return _sph.compatible_energy(pairs.i, pairs.j, vel._data.shape[1], mass._data, vel._data,
                               acc._data, rate._data, pairs._values, pairs.local, 0.5 * m, out,
                               zero=True, eps=f._data[:nl._n_internal], multiplier=m,
                               blocks=sched["blocks"], ghost_rows=sched["ghost_rows"],
-                              nthreads=nt) < 0
+                              nthreads=sched["nthreads"]) < 0
 
 
 def apply_compiled(list order, object state, object derivs, double multiplier, double t,

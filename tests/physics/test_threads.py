@@ -182,14 +182,12 @@ def test_ranks_on_the_host_need_no_collective_call(monkeypatch):
 def test_pair_accelerations_take_no_more_threads_than_the_process_has_now():
     """A schedule stored with the pair accelerations (3 threads at the evaluation) runs on
     the count the process has at the update, as in a child forked between the two."""
-    from spheral.physics.hydro.policies import _current
-
     n = threads.get_num_threads()
     try:
         stored = {"blocks": np.zeros(1), "ghost_rows": np.zeros(1), "nthreads": 3}
         threads.set_num_threads(1)
-        assert _current(stored)["nthreads"] == 1
+        assert threads._at_most_now(stored)["nthreads"] == 1
         threads.set_num_threads(4)
-        assert _current(stored) is stored
+        assert threads._at_most_now(stored) is stored
     finally:
         threads.set_num_threads(n)

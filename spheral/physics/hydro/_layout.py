@@ -35,9 +35,6 @@ def _list_ids(sizes):
     return ids
 
 
-_UNBLOCKED = {"blocks": None, "ghost_rows": None, "nthreads": 1}
-
-
 class Layout:
     """Offsets, node-list ids and pair indices of the fluid nodes for one evaluation.
 
@@ -103,18 +100,15 @@ class Layout:
             return cached[1]
         b = self.blocks()
         if b is None:
-            sched = _UNBLOCKED
+            sched = _threads._UNBLOCKED
         else:
             if self._widest is None:
                 self._widest = _pair_blocks.widest_phase(b)
             sched = {"blocks": b, "ghost_rows": self.ghost_rows(),
-                     "nthreads": _threads.threads_for(self.n_pairs(), self._widest)}
+                     "nthreads": _threads.threads_for(len(self.pairs()[0]), self._widest)}
         # kept while the thread count stays what it was (a pass reads it, never writes)
         self._schedule = (_threads._n, sched)
         return sched
-
-    def n_pairs(self):
-        return int(self.pairs()[0].shape[0])
 
     def pairs(self):
         """``(i, j)`` int64 C-contiguous flat indices of the fluid-fluid pairs (made once

@@ -179,7 +179,7 @@ class PairAccelerations:
         self.offsets = np.zeros(1, dtype=np.int64)
         #: the pair blocks, ghost rows and threads of the pass that wrote them
         #: (``Layout.schedule``), for the compatible-energy pass over the same pairs
-        self.schedule = _UNBLOCKED
+        self.schedule = _threads._UNBLOCKED
 
     @property
     def values(self):
@@ -242,18 +242,6 @@ class PairAccelerations:
 
     def __repr__(self):
         return f"PairAccelerations(npairs={len(self)}, dim={self.dim})"
-
-
-_UNBLOCKED = {"blocks": None, "ghost_rows": None, "nthreads": 1}
-
-
-def _current(schedule):
-    """``schedule`` with no more threads than the process uses now (a forked child runs
-    on one, see spheral.threads, even with pair accelerations evaluated before the fork)."""
-    n = _threads._n
-    if schedule["nthreads"] > 1 and (n is None or n < schedule["nthreads"]):
-        return dict(schedule, nthreads=1 if n is None else n)
-    return schedule
 
 
 def _flat(fields, what):
@@ -393,10 +381,10 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             # one list: the pair pass applies the increment too (check, then write)
             f = eps_fields[0]
             if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier,
-                                      **_current(pairs.schedule)) >= 0:
+                                      **_threads._at_most_now(pairs.schedule)) >= 0:
                 self._raise_nonfinite(state, f, out[:f.node_list.n_internal], multiplier)
             return
-        _sph.compatible_energy(*args, zero=True, **_current(pairs.schedule))
+        _sph.compatible_energy(*args, zero=True, **_threads._at_most_now(pairs.schedule))
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
         for r, c in zip(rates, conduction):
