@@ -186,4 +186,4 @@ def describe(blocks):
 def widest_phase(blocks):
     """The most blocks of one colour (the most threads a pass can use)."""
     _, _, phase = describe(blocks)
-    return int(np.diff(phase).max()) if phase.shape[0] > 1 else 0
+    return int(np.diff(phase).max())

@@ -23,8 +23,8 @@ from libc.stdint cimport int64_t
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _matvec, _norm, _pair_geometry,
-    _check_pairs, _check_rows)
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _matvec, _norm,
+    _pair_geometry, _check_pairs, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 

@@ -30,8 +30,8 @@ from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det, _norm, _hr_norm,
-    _isotropic, _check_rows)
+    Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det,
+    _norm, _hr_norm, _isotropic, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -439,7 +439,7 @@ cdef void _moment_loop(const Dim* tag, const Geo* geo, const _Moment* A) noexcep
     cdef double eta[2 * _BLOCK]
     cdef double w[2 * _BLOCK]
     cdef double dw[2 * _BLOCK]
-    cdef double gi, gj, f, sink = 0.0
+    cdef double gi, gj, f
     cdef Py_ssize_t npairs = A.npairs
     cdef const int64_t* pi = A.pi
     cdef const int64_t* pj = A.pj
@@ -468,9 +468,7 @@ cdef void _moment_loop(const Dim* tag, const Geo* geo, const _Moment* A) noexcep
                 gi = gi * f
                 gj = gj / f
             moment[i] += gi
-            if ghost != NULL and ghost[j]:
-                sink += gj
-            else:
+            if ghost == NULL or not ghost[j]:
                 moment[j] += gj
         k0 += nb
 

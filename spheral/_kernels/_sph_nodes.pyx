@@ -15,7 +15,8 @@ from libc.stdint cimport int64_t
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _det, _inverse, _max, _sgn_nb, _times, _check_rows)
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _det, _inverse, _max, _sgn_nb, _times,
+    _check_rows)
 
 
 cdef inline void _votes_of(const int D, Py_ssize_t i, const double* H, const double* rho,
