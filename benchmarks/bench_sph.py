@@ -39,9 +39,10 @@ reports, on that pair list:
   and the pair passes; then each phase's best step (its smallest time over the steps)
   and the outside fraction from those, which other work on the machine moves less.
 
-``--threads 1 2`` instead times whole SynchronousRK2 and CheapSynchronousRK2 steps (wall
-clock) on each thread count in turn, on the same problem, and prints the speed-up over the
-first count and the particle-steps per second.
+``--threads 1 2`` instead times (wall clock) the hydro pass alone -- one pass over the pairs,
+the schedule of the blocked passes, and the blocked pass on each thread count -- then whole
+SynchronousRK2 and CheapSynchronousRK2 steps on each thread count in turn on the same
+problem, and prints the speed-ups over the first count and the particle-steps per second.
 
 ``--policies`` instead times each update policy of ``State.update`` (and a snapshot
 refill) on the state and derivatives of a real step, best of at least 10 calls.
@@ -140,18 +141,49 @@ def kernel_times(db, kernel, repeat):
                                                                 x, H, m, acc, w1))
     t_dens = best_of(repeat, lambda: _sph.density_sum(pi, pj, D, kernel.kind, kernel.norm, x, H, m,
                                                       lid, w1, w2, w3))
+    hydro = hydro_pass(db, kernel)
+    t_hydro = best_of(repeat, hydro)
+    t_base = None
+    if _sph.sph_pairs is not _sph_hydro.sph_pairs:      # the AVX2 builds are in use
+        t_base = (best_of(repeat, lambda: _sph_density.density_sum(
+                      pi, pj, D, kernel.kind, kernel.norm, x, H, m, lid, w1, w2, w3)),
+                  best_of(repeat, lambda: hydro(fn=_sph_hydro.sph_pairs)))
+    return t_plain, t_dens, t_hydro, t_base
+
+
+def hydro_pass(db, kernel):
+    """``run(fn=_sph.sph_pairs, **schedule)``: the hydro pair pass over the current pairs of
+    ``db``'s one node list (compatible-energy pair accelerations on, no optional feature),
+    with the pass's ``blocks``/``ghost_rows``/``nthreads`` keywords passed through."""
+    nl = db.node_lists[0]
+    pi, pj = db.connectivity_map.pairs()
+    n, D = nl.num_nodes, nl.dim
+    x, v, m = nl.position.all_values, nl.velocity.all_values, nl.mass.all_values
+    H = nl.H.all_values.reshape(n, D * D)
+    ones, lid = np.ones(n), np.zeros(n, dtype=np.int64)
+    z = np.zeros
     outs = (z((n, D)), z(n), z((n, D * D)), z((n, D * D)), z(1), z(n), z(n), z(n), z((1, D)), z(1),
             z((len(pi), D)))
     args = (pi, pj, D, kernel.kind, kernel.norm, x, v, H, m, ones, ones, ones, ones, lid, 1.0, 1.0,
             0.01, False, False, False, z(1), False, z((1, D * D)), 1.0, 0.2, 0.0, 4.0, 1.0, False,
             True)
-    t_hydro = best_of(repeat, lambda: _sph.sph_pairs(*args, *outs))
-    t_base = None
-    if _sph.sph_pairs is not _sph_hydro.sph_pairs:      # the AVX2 builds are in use
-        t_base = (best_of(repeat, lambda: _sph_density.density_sum(
-                      pi, pj, D, kernel.kind, kernel.norm, x, H, m, lid, w1, w2, w3)),
-                  best_of(repeat, lambda: _sph_hydro.sph_pairs(*args, *outs)))
-    return t_plain, t_dens, t_hydro, t_base
+
+    def run(fn=None, **schedule):
+        return (fn or _sph.sph_pairs)(*args, *outs, **schedule)
+
+    return run
+
+
+def wall_best(repeat, fn):
+    """Best wall seconds of ``fn()`` over ``repeat`` calls after one warm-up call (the
+    threaded passes' time is not the calling thread's CPU time)."""
+    fn()
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 @contextlib.contextmanager
@@ -322,7 +354,30 @@ def thread_scaling(dim, n_target, steps, repeat, h_update, counts):
     """Wall seconds per step of SynchronousRK2 and CheapSynchronousRK2 on each thread count
     of ``counts``, in turn on the same problem (best of ``repeat`` rounds), and the speed-up
     over the first count. The step's results are the same on every count."""
+    from spheral._kernels import _pair_blocks
+    from spheral.physics.hydro._layout import layout_of
     from spheral.integrators import CheapSynchronousRK2, SynchronousRK2
+
+    # the hydro pass alone: one pass over the pairs, and blocked on each thread count
+    db, hydro, kernel = build(dim, n_target, h_update)
+    cm = db.update_connectivity_map()
+    lay = layout_of(db, cm)
+    t_sched = wall_best(repeat, lambda: _pair_blocks.pair_blocks(*lay.pairs(), lay.ghost_rows()))
+    blocks, ghost = lay.blocks(), lay.ghost_rows()
+    run = hydro_pass(db, kernel)
+    t_one = wall_best(repeat, run)
+    print(f"\n{dim}D  N = {db.node_lists[0].n_internal}  hydro pass, wall ms (best of {repeat}): "
+          f"one pass over the pairs {t_one * 1e3:.2f}; schedule (pair_blocks, once per step) "
+          f"{t_sched * 1e3:.2f}")
+    if blocks is None:
+        print("  (too few pairs to block)")
+    else:
+        first = None
+        for c in counts:
+            t = wall_best(repeat, lambda: run(blocks=blocks, ghost_rows=ghost, nthreads=c))
+            first = t if first is None else first
+            print(f"  blocked, {c} thread(s) {t * 1e3:.2f}  = {t / t_one:.3f} of the one pass, "
+                  f"speed-up {first / t:.2f}")
 
     out = {}
     for cls in (SynchronousRK2, CheapSynchronousRK2):

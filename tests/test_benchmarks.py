@@ -62,3 +62,12 @@ def test_every_planted_bug_still_finds_its_line():
     for name, (rel, old, new) in mod.BUGS.items():
         assert (src / rel).read_text().count(old) == 1, name
         assert old != new, name
+
+
+def test_bench_sph_compares_thread_counts():
+    """``bench_sph --threads``: the hydro pass alone and whole steps on each count."""
+    out = subprocess.run([sys.executable, str(BENCH / "bench_sph.py"), "--threads", "1", "2",
+                          "--sizes", "2e4", "--dims", "1", "--steps", "1", "--repeat", "1"],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "blocked, 2 thread(s)" in out.stdout and "CheapSynchronousRK2" in out.stdout
