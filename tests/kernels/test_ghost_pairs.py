@@ -7,6 +7,7 @@ import pytest
 import spheral as sph
 from spheral._kernels import _ghost_pairs
 from spheral.kernels import NBSpline
+from spheral.physics.hydro._image_pairs import ghost_sets
 
 try:
     from spheral.boundaries import PeriodicBoundary, ReflectingBoundary
@@ -172,7 +173,7 @@ def test_hydro_flags_match_reference(case):
     lay = Layout(db, db.update_connectivity_map())
     pi, pj = lay.pairs()
 
-    internal, root, wmask = hydro._ghost_sets(lay)
+    internal, root, wmask = ghost_sets(lay, hydro.boundaries)
     assert len(set(wmask[wmask != 0].tolist())) >= (7 if dim == 3 else 3)
     rflags, rcand = ref_image_pairs(pi, pj, internal, root, wmask)
     assert rcand[0].size > 0

@@ -43,6 +43,7 @@ from ...boundaries._plan import refresh_ghosts
 from ..._kernels import _ghost_pairs, _sph
 from ..._kernels._registry import claim_data, field_data
 from . import _passes
+from ._image_pairs import image_pairs
 from ._layout import layout_of
 from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
 
@@ -653,7 +654,8 @@ class SPH(Physics):
         cached = self._scratch.get("ghost pairs")
         if (cached is None or cached[1] != walls
                 or any(a is not b for a, b in zip(cached[0], key))):
-            cached = self._scratch["ghost pairs"] = (key, walls) + self._image_pairs(lay, pi, pj)
+            cached = self._scratch["ghost pairs"] = ((key, walls)
+                                                + image_pairs(lay, self.boundaries, pi, pj))
         base, cand = cached[2:]
         if cand is None:
             return base
@@ -661,44 +663,6 @@ class SPH(Physics):
         _ghost_pairs.ghost_pair_flags(base, *cand, np.ascontiguousarray(lay.gather(HFN.position)),
                                       flags)
         return flags
-
-    def _image_pairs(self, lay, pi, pj):
-        """``(flags, candidates)`` of :meth:`_unpaired_ghost_pairs` for one layout.
-
-        ``flags`` (read-only int8 per pair) is 1 on every ghost pair; ``candidates`` is
-        ``(k, i, g, c, g')`` for the ghost pairs k = (i, g) whose image pair (c, g') is in
-        the pair list, or None. The matching is one compiled pass over the pairs and the
-        ghosts (``spheral._kernels._ghost_pairs.image_pairs``).
-        """
-        flags = np.empty(pi.shape[0], dtype=np.int8)
-        cand = _ghost_pairs.image_pairs(pi, pj, *self._ghost_sets(lay), flags)
-        flags.setflags(write=False)
-        return flags, (cand if cand[0].size else None)
-
-    def _ghost_sets(self, lay):
-        """``(internal, root, walls)`` over the layout's flat numbering: 1 (uint8) for the
-        internal nodes, the internal node each node images (itself when internal), and the
-        bit mask of the boundaries it images through (0 for internal nodes).
-
-        Boundaries are applied in order, so a later one images earlier ghosts (ghosts of
-        ghosts at edges and corners). Boundary sets are bit masks of an int64: with more
-        than 62 boundaries no ghost gets a set, and every ghost pair takes the local split.
-        """
-        n = lay.n_total
-        internal = np.zeros(n, dtype=np.uint8)
-        for k, nl, s, ni in lay.segments():
-            internal[s:s + ni] = 1
-        root = np.arange(n, dtype=np.int64)
-        walls = np.zeros(n, dtype=np.int64)
-        for bi, bnd in enumerate(self.boundaries if len(self.boundaries) <= 62 else ()):
-            for _, nl, s, ni in lay.segments():
-                if nl not in getattr(bnd, "node_lists", ()):
-                    continue
-                gs = np.asarray(bnd.ghost_nodes(nl), dtype=np.int64) + s
-                cs = np.asarray(bnd.control_nodes(nl), dtype=np.int64) + s
-                root[gs] = root[cs]
-                walls[gs] = walls[cs] | (1 << bi)
-        return internal, root, walls
 
     def finalize_derivatives(self, t, dt, db, state, derivs):
         """Copy boundary values into the ghosts of the hydro acceleration and energy rate.
