@@ -280,18 +280,53 @@ cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_ou
     return 0
 
 
+cdef inline double _clamp01(double x) noexcept nogil:
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+cdef inline double _dudt_weight(double ri, double rj, double du) noexcept nogil:
+    # node i's share by the energy rates (Spheral's Du/Dt weighting)
+    cdef double sg = _sgn_nb(du), eps = 2.220446049250313e-16
+    cdef double wgi = _max(ri * sg, eps), wgj = _max(rj * sg, eps)
+    return wgi / (wgi + wgj)
+
+
+cdef inline double _monotone_weight(double ui, double uj, double mi, double mj, double du,
+                                    double ri, double rj, double dt) noexcept nogil:
+    # node i's share of the pair's work dE = m_i du dt, moving the two specific energies
+    # towards each other: the colder node takes heating (the hotter one cooling) until
+    # they meet, the rest is split in proportion to the masses so that they stay equal
+    # (Spheral's monotonicWeighting, src/Hydro/SpecificThermalEnergyPolicy.cc of 2004);
+    # blended with the Du/Dt weighting by chi = |u_i - u_j| / (|u_i| + |u_j|), so that it
+    # rules where the energies differ by their own size, a cold node against a hot one
+    cdef double uji = uj - ui, dE = mi * du * dt, A, B, w, chi, s = fabs(ui) + fabs(uj)
+    if dE == 0.0 or s == 0.0:
+        return _dudt_weight(ri, rj, du)
+    if uji * dE >= 0.0:
+        A = _clamp01(uji * mi / dE)
+        B = mi / (mi + mj)
+        w = A + B * (1.0 - A)
+    else:
+        A = _clamp01(-uji * mj / dE)
+        B = mj / (mi + mj)
+        w = (1.0 - A) * (1.0 - B)
+    chi = fabs(uji) / s
+    return chi * w + (1.0 - chi) * _dudt_weight(ri, rj, du)
+
+
 cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
                            const int64_t* pj, const double* m, const double* v,
                            const double* a_tot, const double* DepsDt0, const double* pacc,
                            const signed char* local, double hdt, double* DepsDt,
-                           const unsigned char* ghost) noexcept nogil:
+                           const unsigned char* ghost, const double* u0,
+                           double dt) noexcept nogil:
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t k
     cdef int64_t i, j, cur = -1
     cdef int a
     cdef double vhi[3]
     cdef double mi = 0.0, ri = 0.0, si = 0.0
-    cdef double du, sg, wgi, wgj, wi, eps = 2.220446049250313e-16
+    cdef double du, wi
     for a in range(3):
         vhi[a] = 0.0
     for k in range(npairs):
@@ -314,10 +349,10 @@ cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
             continue
         for a in range(D):
             du = du + ((v[j * D + a] + hdt * a_tot[j * D + a]) - vhi[a]) * pacc[k * D + a]
-        sg = _sgn_nb(du)
-        wgi = _max(ri * sg, eps)
-        wgj = _max(DepsDt0[j] * sg, eps)
-        wi = wgi / (wgi + wgj)
+        if u0 != NULL:
+            wi = _monotone_weight(u0[i], u0[j], mi, m[j], du, ri, DepsDt0[j], dt)
+        else:
+            wi = _dudt_weight(ri, DepsDt0[j], du)
         si += wi * du
         if ghost == NULL or not ghost[j]:
             DepsDt[j] += (1.0 - wi) * du * mi / m[j]
@@ -338,6 +373,8 @@ cdef struct _CompatibleJob:
     double hdt
     double* DepsDt
     const unsigned char* ghost
+    const double* u0
+    double dt
 
 
 cdef void _compatible_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
@@ -346,13 +383,16 @@ cdef void _compatible_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexc
     cdef int D = J.dim
     if D == 1:
         _compatible_loop(<_D1*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.m, J.v, J.a_tot,
-                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost)
+                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost,
+                         J.u0, J.dt)
     elif D == 2:
         _compatible_loop(<_D2*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.m, J.v, J.a_tot,
-                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost)
+                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost,
+                         J.u0, J.dt)
     else:
         _compatible_loop(<_D3*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.m, J.v, J.a_tot,
-                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost)
+                         J.DepsDt0, J.pacc + k0 * D, J.local + k0, J.hdt, J.DepsDt, J.ghost,
+                         J.u0, J.dt)
 
 
 cdef bint _increment_finite(const double* f, const double* df, double m,
@@ -391,14 +431,23 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
                       const double[::1] DepsDt0, const double[:, ::1] pacc,
                       const signed char[::1] local, double hdt, double[::1] DepsDt,
                       bint zero=False, double[::1] eps=None, double multiplier=0.0,
-                      blocks=None, ghost_rows=None, int nthreads=1):
+                      blocks=None, ghost_rows=None, int nthreads=1,
+                      const double[::1] u=None):
     """Owen (2014) compatible specific-energy rate from stored pair accelerations.
 
     With time-centred velocities ``v^{1/2} = v + hdt a`` and ``du_ij = (v_j^{1/2} -
     v_i^{1/2}) . a_ij``, node i receives ``w_i du_ij`` and node j ``(1 - w_i) du_ij m_i/m_j``
-    where ``w_i = s_i / (s_i + s_j)``, ``s = max(eps, DepsDt0 sgn(du_ij))`` (Spheral's
-    src/Hydro/SpecificThermalEnergyPolicy.cc), so that the pair's kinetic-energy change
-    ``-m_i du_ij`` is returned exactly as thermal energy.
+    where, without ``u``, ``w_i = s_i / (s_i + s_j)``, ``s = max(eps, DepsDt0 sgn(du_ij))``
+    (Spheral's Du/Dt weighting, src/Hydro/SpecificThermalEnergyPolicy.cc), so that the
+    pair's kinetic-energy change ``-m_i du_ij`` is returned exactly as thermal energy.
+
+    With ``u`` (the specific thermal energies at the beginning of the update, every row)
+    the weight is ``chi w_mono + (1 - chi) w_i``, ``chi = |u_i - u_j| / (|u_i| + |u_j|)``,
+    where ``w_mono`` gives the pair's work ``m_i du_ij dt`` (``dt = 2 hdt``) to the colder
+    node when heating and to the hotter one when cooling until their specific energies
+    meet, and shares the rest in proportion to the masses (the monotonic weighting of
+    Spheral's 2004 SpecificThermalEnergyPolicy.cc). A cold node next to a hot one is then
+    not cooled below its neighbour's energy by its half of the pair's work.
 
     Pairs flagged in ``local`` (a ghost partner whose boundary image pair is absent) give
     node i the work done on it, ``-a_ij . v_i^{1/2}``, and nothing to the ghost, so the
@@ -431,6 +480,8 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
         _check_rows(name, arr.shape[0], n, arr.shape[1], dim)
     for name, arr in (("DepsDt0", DepsDt0), ("DepsDt", DepsDt)):
         _check_rows(name, arr.shape[0], n)
+    if u is not None:
+        _check_rows("u", u.shape[0], n)
     cdef Py_ssize_t n_eps = 0 if eps is None else eps.shape[0]
     if n_eps > n:
         raise ValueError(f"_sph.compatible_energy: eps has {n_eps} rows, more than the {n} "
@@ -452,6 +503,8 @@ def compatible_energy(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
         J.hdt = hdt
         J.DepsDt = &DepsDt[0]
         J.ghost = ghost
+        J.u0 = NULL if u is None else &u[0]
+        J.dt = 2.0 * hdt
         with nogil:
             _run_blocks(&S, _compatible_block, &J, npairs)
     if n_eps > 0:

@@ -244,12 +244,13 @@ cdef bint _eos_op(int kind, object f, object nl, dict storage, object field_type
 cdef bint _compatible_op(str key, object policy, object state, object derivs, double m,
                          object field_type) except -1:
     # SpecificThermalEnergyPolicy.update for one fluid node list without a conduction
-    # rate: its lookups and checks, the ghost refresh of velocity it asks its package
-    # for, and the compiled pair pass that applies the increment (check, then write)
+    # rate: its lookups and checks, the ghost refresh of velocity (and energy, for the
+    # monotone split) it asks its package for, and the compiled pair pass that applies the increment (check, then write)
     cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh, sched
     cdef list keys
     cdef str name, eps_prefix = "specific thermal energy|"
     cdef Py_ssize_t n_total
+    cdef bint monotone
     if not key.endswith("|*"):
         return False
     keys = state.keys_with_prefix(eps_prefix)
@@ -276,8 +277,9 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     if mass._data.shape[0] != n_total or f._zero_pending:
         return False
     refresh = policy._refresh_ghosts
+    monotone = policy.weighting == "monotone"
     if refresh is not None and nl._n_ghost:
-        refresh([vel])
+        refresh([vel, f] if monotone else [vel])
     out = policy._rate_buffer(n_total)
     # looked up on _sph at each call, where the benchmarks time it as the energy pass
     sched = _threads._at_most_now(pairs.schedule)
@@ -285,7 +287,8 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
                               acc._data, rate._data, pairs._values, pairs.local, 0.5 * m, out,
                               zero=True, eps=f._data[:nl._n_internal], multiplier=m,
                               blocks=sched["blocks"], ghost_rows=sched["ghost_rows"],
-                              nthreads=sched["nthreads"]) < 0
+                              nthreads=sched["nthreads"],
+                              u=f._data if monotone else None) < 0
 
 
 def apply_compiled(list order, object state, object derivs, double multiplier, double t,

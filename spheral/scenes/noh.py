@@ -131,6 +131,8 @@ class Noh(Scene):
                low=0.0),
         Option("goal_time", 0.6, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
+        Option("energy_weighting", "monotone", str, "split of each pair's work in the "
+               "compatible energy", ("monotone", "dudt")),
         Option("r_min", 0.05, float, "inner radius of the error norms", low=0.0),
         Option("r_max", 0.35, float, "outer radius of the error norms", low=0.0),
         Option("walls", True, as_bool, "reflecting walls on the coordinate planes (the half "
@@ -169,7 +171,8 @@ class Noh(Scene):
         nodes.H.values[...] = np.eye(dim)[None] / (p["n_per_h"] * dx)
         db = sph.DataBase([nodes])
         Q = make_viscosity(p["viscosity"], kernel, p["Cl"], p["Cq"])
-        hydro = SPH(db, kernel, Q=Q, cfl=p["cfl"], compatible_energy=p["compatible_energy"])
+        hydro = SPH(db, kernel, Q=Q, cfl=p["cfl"], compatible_energy=p["compatible_energy"],
+                    energy_weighting=p["energy_weighting"])
         walls = [self.reflecting(tuple(0.0 for _ in range(dim)), tuple(np.eye(dim)[k]))
                  for k in range(dim)] if p["walls"] else []
         for w in walls:

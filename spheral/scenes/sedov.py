@@ -27,25 +27,30 @@ removes both: the summed density the clumps (an integrated density does not see 
 crowd together), the conductivity the jets (it spreads the spike's entropy to the
 neighbours of each hot node, so no lattice line keeps it). The price is a shock that leads
 by about one h at low resolution. Measured with CubicSpline, one node per h, to the goal
-time: nodes beyond 1.1 R moving faster than a tenth of the post-shock speed / largest
-density over the exact peak / binned half-maximum radius over R --
+time, with the SPH package's default monotone split of the compatible energy: nodes beyond
+1.1 R moving faster than a tenth of the post-shock speed / largest density over the exact
+peak / binned half-maximum radius over R --
 
 =======================================  ===============  ===============  ===============
 cylindrical                              n = 25           n = 40           n = 80
 =======================================  ===============  ===============  ===============
-integrate, conductivity 0 (the default)  --, --, 1.016    43, 3.38, 1.016  160, 9.62, --
-rigorous_sum, conductivity 0             21, 1.16, 1.075  --               165, 1.38, --
-rigorous_sum, conductivity 1             14, 0.64, 1.067  0, 0.72, 1.051  0, 1.00, --
-sum, conductivity 1                      6, 0.61, 1.053   0, 0.69, 1.036  0, 0.90, 1.016
+integrate, conductivity 0 (the default)  18, 0.76, 1.021  43, 1.05, 1.016  108, 1.70, 1.029
+the same, ``energy_weighting="dudt"``    --, --, 1.016    43, 3.38, 1.016  160, 9.62, --
+rigorous_sum, conductivity 0             31, 0.86, 1.067  35, 1.13, 1.056  40, 1.42, 1.053
+rigorous_sum, conductivity 1             14, 0.62, 1.068  0, 0.72, 1.050   0, 0.94, 1.022
+sum, conductivity 1                      6, 0.60, 1.051   0, 0.68, 1.036   0, 0.90, 1.015
 =======================================  ===============  ===============  ===============
 
-With ``sum`` and conductivity 1 the density L1 behind the shock is 0.211, 0.217, 0.201,
-0.178, 0.131 at n = 30, 40, 60, 80, 120 (0.55 with the default at n = 40), nothing runs
-ahead from n = 40 on (4 nodes at n = 30, by the walls), and in 3D (n = 20, 30) the clumps
-go (0.45, 0.55 of the peak) but 78 and 93 nodes by the walls still run ahead. The defaults
-stay Spheral's choices for now: the scene's shock-position tests hold the integrated
-density's radius to 3% at n = 25 and 50, which the summed density misses at n = 25. The
-options give the jet-free blast (examples/sedov2d.py uses them).
+Spheral's rate ("dudt") split gives a cold node half the work of a cooling pair whatever
+the energies, which with the integrated density piles the diagonal's nodes into clumps
+up to ten times the peak; the monotone split removes most of that, not the jets. With
+``sum`` and conductivity 1 the density L1 behind the shock is 0.194, 0.220, 0.167 at
+n = 25, 40, 80 (0.43 with the default at n = 40), nothing runs ahead from n = 40 on (4
+nodes at n = 30, by the walls), and in 3D (n = 20, 30) the clumps go (0.44, 0.54 of the
+peak) but 81 and 93 nodes by the walls still run ahead. The defaults stay Spheral's
+choices for now: the scene's shock-position tests hold the integrated density's radius
+to 3% at n = 25 and 50, which the summed density misses at n = 25. The options give the
+jet-free blast (examples/sedov2d.py uses them).
 
 Planar: the density is integrated with the continuity equation
 (``density_update="integrate"``, one of Spheral's choices) where Spheral's scripts sum
@@ -207,6 +212,8 @@ class Sedov(Scene):
         Option("conductivity", 0.0, float, "artificial conductivity coefficient (Price 2008; "
                "1 with density_update=sum removes the multi-D lattice jets)", low=0.0),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
+        Option("energy_weighting", "monotone", str, "split of each pair's work in the "
+               "compatible energy", ("monotone", "dudt")),
     )
 
     reflecting = staticmethod(reflecting)
@@ -245,7 +252,8 @@ class Sedov(Scene):
         db = sph.DataBase([nodes])
         Q = make_viscosity(p["viscosity"], kernel, pick["Cl"], pick["Cq"])
         hydro = SPH(db, kernel, Q=Q, cfl=pick["cfl"], compatible_energy=p["compatible_energy"],
-                    density_update=p["density_update"], conductivity=p["conductivity"])
+                    density_update=p["density_update"], conductivity=p["conductivity"],
+                    energy_weighting=p["energy_weighting"])
         walls = [self.reflecting(tuple(0.0 for _ in range(dim)), tuple(np.eye(dim)[k]))
                  for k in range(dim)]
         for wall in walls:

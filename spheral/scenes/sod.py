@@ -30,6 +30,8 @@ class Sod(Scene):
         Option("cfl", 0.25, float, "Courant factor", low=0.0, strict_low=True),
         Option("goal_time", 0.2, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
+        Option("energy_weighting", "monotone", str, "split of each pair's work in the "
+               "compatible energy", ("monotone", "dudt")),
         Option("density_update", "rigorous_sum", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),
     )
@@ -63,7 +65,7 @@ class Sod(Scene):
         nodes.H.values[:, 0, 0] = 1.0 / (n_per_h * np.where(left, dxl, dxr))
         db = sph.DataBase([nodes])
         hydro = SPH(db, kernel, cfl=p["cfl"], compatible_energy=p["compatible_energy"],
-                    density_update=p["density_update"])
+                    density_update=p["density_update"], energy_weighting=p["energy_weighting"])
         walls = [self.reflecting((0.0,), (1.0,)), self.reflecting((1.0,), (-1.0,))]
         for w in walls:
             hydro.append_boundary(w)

@@ -12,7 +12,7 @@ import spheral as sph
 from spheral.integrators import SpheralWarning
 
 
-def readme_noh(n=100, dim=1, walls=True):
+def readme_noh(n=100, dim=1, walls=True, energy_weighting="monotone"):
     """The README's planar Noh set-up (2D: a small lattice with two walls)."""
     kernel = sph.kernels.NBSpline(5, dim=dim)
     if dim == 1:
@@ -29,7 +29,8 @@ def readme_noh(n=100, dim=1, walls=True):
     nodes.velocity.values[:, 0] = -1.0
     nodes.H.values[...] = np.eye(dim)[None] / (1.35 * dx)
     db = sph.DataBase([nodes])
-    hydro = sph.SPH(db, kernel=kernel, cfl=0.5, compatible_energy=True)
+    hydro = sph.SPH(db, kernel=kernel, cfl=0.5, compatible_energy=True,
+                    energy_weighting=energy_weighting)
     if walls:
         for k in range(dim):
             hydro.append_boundary(sph.ReflectingBoundary(point=(0.0,) * dim,
@@ -156,7 +157,7 @@ def test_random_corruptions_are_refused_or_harmless(field, kind, node, other):
     """A random corruption of a valid 2D state either raises a SpheralError naming the
     corrupted field, or is physical: then a few steps run with every field finite and the
     density positive. Never another exception, never silent garbage. (That the thermal
-    energy also stays in its domain is not true yet: see the expected failure below.)"""
+    energy also stays in its domain is the test below.)"""
     nodes, integ = readme_noh(n=8, dim=2)
     f = nodes.fields[field] if field in nodes.fields else {
         "mass density": nodes.mass_density,
@@ -184,22 +185,27 @@ def test_random_corruptions_are_refused_or_harmless(field, kind, node, other):
     assert np.all(nodes.mass_density[:] > 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="the compatible-energy split leaves cold nodes slightly "
-                   "negative (-7.5e-8 of a largest 0.67 here, far above round-off); the update "
-                   "that leaves the EOS's domain is not yet a failed try")
-def test_thermal_energy_stays_in_its_domain_after_a_physical_perturbation():
-    """Found by the property test above: one node of the cold 2D inflow 0.1 faster."""
-    nodes, integ = readme_noh(n=8, dim=2)
+@pytest.mark.parametrize("weighting", ["monotone", "dudt"])
+def test_thermal_energy_stays_in_its_domain_after_a_physical_perturbation(weighting):
+    """Found by the property test above: one node of the cold 2D inflow 0.1 faster. The
+    monotone energy split keeps every energy >= 0; Spheral's rate split leaves cold nodes
+    below zero (-7.5e-8 of a largest 0.67, far above round-off)."""
+    nodes, integ = readme_noh(n=8, dim=2, energy_weighting=weighting)
     nodes.velocity.values[27, 0] = -1.1
     for _ in range(3):
         integ.step(0.6)
-    assert np.all(nodes.specific_thermal_energy[:] >= 0.0)
+    e = nodes.specific_thermal_energy[:]
+    if weighting == "monotone":
+        assert np.all(e >= 0.0)
+    else:
+        assert e.min() < -1e-9 * e.max()
 
 
 def test_with_the_domain_rule_the_perturbed_inflow_stays_in_its_domain():
-    """The same run with Integrator.domain_tolerance on: the tries that leave the domain by
-    more than round-off are retried with smaller steps, the rest clamped."""
-    nodes, integ = readme_noh(n=8, dim=2)
+    """The same run with the rate split and Integrator.domain_tolerance on: the tries that
+    leave the domain by more than round-off are retried with smaller steps, the rest
+    clamped."""
+    nodes, integ = readme_noh(n=8, dim=2, energy_weighting="dudt")
     integ.domain_tolerance = 1e-10
     nodes.velocity.values[27, 0] = -1.1
     for _ in range(3):

@@ -167,6 +167,7 @@ def test_density_and_moment_passes_are_the_same_on_any_thread_count(dim):
 
 @pytest.mark.parametrize("dim", [1, 3])
 def test_compatible_energy_and_conduction_are_the_same_on_any_thread_count(dim):
+    """Both energy splits and the conduction."""
     d, ghost, pi, pj, blocks = _problem(dim)
     n, D = d["x"].shape[0], dim
     rng = np.random.default_rng(11)
@@ -175,10 +176,14 @@ def test_compatible_energy_and_conduction_are_the_same_on_any_thread_count(dim):
     local = (rng.uniform(size=len(pi)) < 0.1).astype(np.int8)
     kernel = CubicSpline(dim)
 
+    u = d["eps"] * (rng.uniform(size=n) < 0.8)     # some cold nodes
+
     def run(**kw):
-        out = [np.empty(n), np.empty(n)]
+        out = [np.empty(n), np.empty(n), np.empty(n)]
         _sph.compatible_energy(pi, pj, D, d["m"], d["v"], a_tot, r0, pacc, local, 0.01,
                                out[0], zero=True, **kw)
+        _sph.compatible_energy(pi, pj, D, d["m"], d["v"], a_tot, r0, pacc, local, 0.01,
+                               out[2], zero=True, u=u, **kw)
         _sph.conduction(pi, pj, D, kernel.kind, kernel.norm, 0.7, d["x"], d["H"], d["m"],
                         d["rho"], d["P"], d["eps"], out[1], **kw)
         return out

@@ -46,9 +46,10 @@ def gridpnorms(x, error, rmin, rmax):
 
 
 @functools.lru_cache(maxsize=None)
-def planar(integrator):
+def planar(integrator, energy_weighting="monotone"):
     """Run the planar Noh scene (Spheral's setup) once per integrator; keep the numbers."""
-    problem = scene(Noh, geometry="planar", n=100, integrator=integrator).build()
+    problem = scene(Noh, geometry="planar", n=100, integrator=integrator,
+                    energy_weighting=energy_weighting).build()
     nodes = problem.db.node_lists[0]
     hydro = next(p for p in problem.integrator.packages if p.label() == "SPH")
     E0 = _energy(nodes)
@@ -64,7 +65,10 @@ def planar(integrator):
     values = {"rho": rho, "v": nodes.velocity[:, 0], "eps": nodes.specific_thermal_energy[:],
               "P": hydro.pressure(nodes).values, "h": 1.0 / nodes.H.values[:, 0, 0]}
     norms = {k: gridpnorms(x, values[k] - exact[k], 0.05, 0.35) for k in values}
+    wall = x < 0.05
     return {"L1": problem.errors(problem.db, t)["mass density"]["L1"],
+            "wall_error": float(np.sum(nodes.mass[:][wall]
+                                       * np.abs(nodes.specific_thermal_energy[:][wall] - 0.5))),
             "energy_drift": _energy(nodes) / E0 - 1.0, "x": x, "rho": rho, "norms": norms,
             "thermal": float(np.sum(nodes.mass[:] * nodes.specific_thermal_energy[:]))}
 
@@ -95,13 +99,36 @@ def test_noh_planar_shocked_plateau(integrator):
 
 @pytest.mark.parametrize("integrator", SECOND_ORDER)
 def test_noh_planar_reproduces_spheral_reference(integrator):
-    """The default setup is Spheral's: its 15 SPH reference norms agree to 5% under every
-    second-order integrator (worst measured: 3.0% CheapSynchronousRK2, 3.3%
-    PredictorCorrector, 2.9% SynchronousRK2, 2.1% SynchronousRK4, 3.5% Verlet)."""
-    norms = planar(integrator)["norms"]
+    """With Spheral's energy split ("dudt") the setup is Spheral's: its 15 SPH reference
+    norms agree to 5% under every second-order integrator (worst measured: 3.0%
+    CheapSynchronousRK2, 3.3% PredictorCorrector, 2.9% SynchronousRK2, 2.1%
+    SynchronousRK4, 3.5% Verlet)."""
+    norms = planar(integrator, "dudt")["norms"]
     for field, ref in SPHERAL_SPH_NORMS.items():
         for ours, theirs in zip(norms[field], ref):
             assert abs(ours / theirs - 1.0) < 0.05, (field, ours, theirs)
+
+
+@pytest.mark.parametrize("integrator", SECOND_ORDER)
+def test_noh_planar_monotone_split_against_spheral(integrator):
+    """The default (monotone) energy split against Spheral's norms. Density, velocity and h
+    at most 5% above (measured: density L1 0.95-0.98 of Spheral's, velocity 1.02-1.04, h
+    <= 1.014); the shock's heating reaches one more node ahead of the front, so the
+    thermal energy and pressure norms are up to 25% above (measured L1 1.19-1.21 and
+    1.15-1.17)."""
+    norms = planar(integrator)["norms"]
+    for field, ref in SPHERAL_SPH_NORMS.items():
+        bound = 1.25 if field in ("eps", "P") else 1.05
+        for ours, theirs in zip(norms[field], ref):
+            assert ours < bound * theirs, (field, ours, theirs)
+
+
+def test_noh_planar_monotone_split_halves_the_wall_heating():
+    """The thermal-energy error of the wall-heating layer (x < 0.05, where eps should be
+    1/2): the monotone split's is 0.52 of the rate split's (CheapSynchronousRK2)."""
+    def error(weighting):
+        return planar("CheapSynchronousRK2", weighting)["wall_error"]
+    assert error("monotone") < 0.7 * error("dudt")
 
 
 @pytest.mark.parametrize("integrator", explicit_integrators())
@@ -109,9 +136,10 @@ def test_noh_planar_reproduces_spheral_reference(integrator):
 def test_noh_multid_energy(geometry, n, integrator):
     """Quarter plane / octant with two / three walls (ghosts of ghosts at the corners):
     energy exact, and the heat the forces made within a band around its value at these
-    tiny sizes (the exact heat is that of the gas inside 4t/3, at eps = 1/2; measured 1.347-
-    1.368 times it in 2D, 2.12-2.41 in 3D, where a few nodes across the shocked core and the
-    wall heating dominate)."""
+    tiny sizes (the exact heat is that of the gas inside 4t/3, at eps = 1/2; measured 1.329-
+    1.360 times it in 2D, 2.26-2.56 in 3D, where a few nodes across the shocked core and the
+    wall heating dominate; Spheral's rate split of the energy gives 1.347-1.368 and
+    2.12-2.41)."""
     problem = scene(Noh, geometry=geometry, n=n, goal_time=0.2, integrator=integrator).build()
     nodes = problem.db.node_lists[0]
     E0 = _energy(nodes)
@@ -120,7 +148,7 @@ def test_noh_multid_energy(geometry, n, integrator):
     thermal = float(np.sum(nodes.mass[:] * nodes.specific_thermal_energy[:]))
     r0 = 4.0 * 0.2 / 3.0
     exact = 0.5 * (np.pi / 4 * r0 ** 2 if geometry == "cylindrical" else np.pi / 6 * r0 ** 3)
-    lo, hi = (1.30, 1.42) if geometry == "cylindrical" else (2.0, 2.55)
+    lo, hi = (1.30, 1.42) if geometry == "cylindrical" else (2.15, 2.7)
     assert lo < thermal / exact < hi
 
 
@@ -200,32 +228,36 @@ def test_noh_cylindrical_post_shock_density():
 
 
 # 3D post-shock density, mean over 0.4 r_s < r < 0.8 r_s at t = 0.6 (octant, default scene:
-# quintic B-spline, n_per_h 1.35, limited Monaghan-Gingold Cl 3 Cq 4.5), exact 64, from
+# quintic B-spline, n_per_h 1.35, limited Monaghan-Gingold Cl 3 Cq 4.5), exact 64. With
+# Spheral's rate split of the compatible energy, from
 # python benchmarks/bench_noh.py --n 12 16 24 32 48 64 80:
 #   n       12      16      24      32      48      64      80
 #   rho     33.35   37.49   45.46   50.25   54.74   57.03   58.38
 #   error   -47.9%  -41.4%  -29.0%  -21.5%  -14.5%  -10.9%  -8.8%
 #   n (64 - rho)    368     424     445     440     444     446     450
 #   eps     0.587   0.617   0.570   0.542   0.526   0.518   0.514   (exact 0.5; |vr| < 0.03)
+# With the default monotone split: rho 36.61, 41.67, 48.02 (-42.8%, -34.9%, -25.0%) and
+# eps 0.600, 0.573, 0.544 at n = 12, 16, 24.
 # The shock (radial velocity -1/2) leads r_s = 0.2 by 0.83-0.92 initial lattice spacings at
 # every n -- a lead it takes while it forms at the walls (0.37 spacings at t = 0.05, 0.7 at
 # t = 0.1, then constant; n = 16) -- so it meets upstream gas that is less compressed than
 # the exact (1 + t/r)^2, and the deficit falls as 1/n: 10% is first met at n = 80. The 2D
-# run has the same lead and half the deficit (-18.9%, -8.7%, -4.0% at n = 20, 40, 80). The
-# whole ball gives the octant's value (n = 12: 33.35), and Spheral's 3D setting of 2.01
-# nodes per h is further off (-40.7% at n = 24).
+# run has the same lead and half the deficit (-15.2%, -7.8%, -3.6% at n = 20, 40, 80;
+# -18.9%, -8.7%, -4.0% with the rate split). The whole ball gives the octant's value
+# (n = 12), and Spheral's 3D setting of 2.01 nodes per h is further off (-40.7% at n = 24,
+# rate split).
 
 
 @pytest.mark.slow
 def test_noh_spherical_post_shock_density():
     """Shocked density between 0.4 and 0.8 of the shock radius at n = 24: a regression band
-    around the measured 45.46 (exact 64; SPH's 3D deficit closes at first order in the
-    lattice spacing, -29% here, see the table above, so there is no accuracy target at this
-    resolution). Energy conserved."""
+    around the measured 48.02 (exact 64; 45.46 with Spheral's rate split of the energy;
+    SPH's 3D deficit closes at first order in the lattice spacing, -25% here, see the table
+    above, so there is no accuracy target at this resolution). Energy conserved."""
     drift, rho = _post_shock_density("spherical", 24)
     print("spherical n=24 post-shock density", rho)
     assert abs(drift) < 1e-10
-    assert 45.0 < rho < 46.0
+    assert 47.5 < rho < 48.5
 
 
 @pytest.mark.slow

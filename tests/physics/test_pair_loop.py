@@ -267,8 +267,31 @@ def test_finish_nodes_matches_reference(dim, xsph):
         fp.bind(v, H, m, rho, cs, nneigh, DvDx2, DrhoDt2, DxDt2, DvDt, max_q, rho_sum=rho_sum2)
 
 
+def _monotone_share(ui, uj, mi, mj, dE):
+    """Node i's share of a pair's work dE that moves the two specific energies together
+    (numpy, one pair at a time): the colder node takes heating, the hotter one cooling,
+    until they are equal; the rest goes in proportion to the masses."""
+    if dE == 0.0:
+        return None
+    # energy that brings the two to a common value, taken by the node that gains or loses
+    need = (uj - ui) * (mi if dE > 0 else -mj)  # > 0: i heats first (dE > 0) or j cools
+    if dE > 0:
+        give_i = min(max(need / dE, 0.0), 1.0) if uj >= ui else 0.0
+        rest_i = mi / (mi + mj)
+        if uj >= ui:
+            return give_i + (1 - give_i) * rest_i
+        give_j = min((ui - uj) * mj / dE, 1.0)
+        return (1 - give_j) * rest_i
+    if uj >= ui:   # cooling, j hotter: j cools first
+        give_j = min((uj - ui) * mj / -dE, 1.0)
+        return (1 - give_j) * mi / (mi + mj)
+    give_i = min((ui - uj) * mi / -dE, 1.0)
+    return give_i + (1 - give_i) * mi / (mi + mj)
+
+
+@pytest.mark.parametrize("weighting", ["dudt", "monotone"])
 @pytest.mark.parametrize("dim", [1, 2, 3])
-def test_compatible_energy_matches_reference(dim):
+def test_compatible_energy_matches_reference(dim, weighting):
     n, D = 60, dim
     rng = np.random.default_rng(41 + dim)
     pi, pj = (np.ascontiguousarray(a, np.int64) for a in np.triu_indices(n, 1))
@@ -277,21 +300,58 @@ def test_compatible_energy_matches_reference(dim):
     m, r0 = rng.uniform(0.5, 1.5, n), rng.normal(size=n)
     v, a_tot, pacc = rng.normal(size=(n, D)), rng.normal(size=(n, D)), rng.normal(size=(len(pi), D))
     local = (rng.uniform(size=len(pi)) < 0.2).astype(np.int8)
+    # energies from cold (0) to hot, some alike, so that every branch of the split is taken
+    u = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.lognormal(sigma=2.0, size=n))
     hdt = 0.013
     out = np.zeros(n)
-    _sph.compatible_energy(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, out)
+    _sph.compatible_energy(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, out,
+                           u=u if weighting == "monotone" else None)
     vh = v + hdt * a_tot
     du = np.einsum("ka,ka->k", vh[pj] - vh[pi], pacc)
     sg = np.where(du < 0, -1.0, 1.0)
     eps = np.finfo(float).eps
     wgi, wgj = np.maximum(eps, r0[pi] * sg), np.maximum(eps, r0[pj] * sg)
     wi = wgi / (wgi + wgj)
+    if weighting == "monotone":
+        for k, (i, j) in enumerate(zip(pi, pj)):
+            s = abs(u[i]) + abs(u[j])
+            w = _monotone_share(u[i], u[j], m[i], m[j], m[i] * du[k] * 2 * hdt)
+            if w is not None and s > 0:
+                chi = abs(u[i] - u[j]) / s
+                wi[k] = chi * w + (1 - chi) * wi[k]
     ref = np.zeros(n)
     loc = local == 1
     np.add.at(ref, pi[loc], -np.einsum("ka,ka->k", vh[pi[loc]], pacc[loc]))
     np.add.at(ref, pi[~loc], (wi * du)[~loc])
     np.add.at(ref, pj[~loc], ((1 - wi) * du * m[pi] / m[pj])[~loc])
     assert np.abs(out - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def test_monotone_split_keeps_a_cold_node_out_of_a_hot_neighbours_cooling():
+    """A cooling pair of a cold node (u = 0) and a hot one: the rate split gives the cold
+    node half the work and takes it below zero; the monotone split gives it all to the hot
+    node, and the pair's thermal energy changes by the same amount either way."""
+    pi, pj = np.array([0], np.int64), np.array([1], np.int64)
+    m, v = np.ones(2), np.array([[-1.0], [1.0]])          # receding: the pair cools
+    a_tot, pacc = np.zeros((2, 1)), np.array([[-1.0]])     # node 0 (left) pushed away
+    u, r0 = np.array([0.0, 2.0]), np.zeros(2)
+    dt = 0.1
+    rates = {}
+    for weighting in ("dudt", "monotone"):
+        out = np.zeros(2)
+        _sph.compatible_energy(pi, pj, 1, m, v, a_tot, r0, pacc, np.zeros(1, np.int8),
+                               0.5 * dt, out, u=u if weighting == "monotone" else None)
+        rates[weighting] = out
+    assert rates["dudt"][0] * dt < 0.0                       # 50/50: the cold node < 0
+    assert rates["monotone"][0] == 0.0 and rates["monotone"][1] < 0.0
+    assert rates["monotone"].sum() == pytest.approx(rates["dudt"].sum(), rel=1e-14)
+    # more work than the hot node holds above the cold one: it cools to the cold node's
+    # energy, and the rest is shared by mass
+    out = np.zeros(2)
+    _sph.compatible_energy(pi, pj, 1, m, 30 * v, a_tot, r0, pacc, np.zeros(1, np.int8),
+                           0.5 * dt, out, u=u)
+    u1 = u + dt * out
+    assert u1[0] < 0.0 and u1[0] == pytest.approx(u1[1], rel=1e-12)
 
 
 @pytest.mark.parametrize("dim,kernel", [(1, NBSpline(5, 1)), (2, WendlandC4(2)), (3, CubicSpline(3))])

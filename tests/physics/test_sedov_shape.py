@@ -4,9 +4,11 @@ along the axes and along the lattice diagonals, and errors behind the shock that
 the resolution grows (spheral.scenes.sedov.blast_shape).
 
 With the scene's default integrated density and no conductivity the 2D blast drives a jet
-of nodes along the lattice diagonal (43 nodes ahead and a density 3.4x the exact peak at
-n = 40, 160 and 9.6x at n = 80); the summed density with the artificial conductivity
-(FIXED) removes it. The tests of FIXED fail without either option."""
+of nodes along the lattice diagonal (43 nodes ahead at n = 40, 108 at n = 80); the summed
+density with the artificial conductivity (FIXED) removes it. The tests of FIXED fail
+without either option. Spheral's rate split of the compatible energy also piled the jet's
+flanks into clumps (3.4x the exact peak at n = 40, 9.6x at n = 80; 1.05x and 1.70x with the
+default monotone split) and drives cold gas below zero energy in Spheral's own 3D set-up."""
 
 import functools
 
@@ -100,6 +102,53 @@ def test_jet_returns_without_the_conductivity(options):
     diagonal."""
     out = shape("cylindrical", 40, **options)
     assert out["ahead"] > 10
+
+
+@pytest.mark.parametrize("weighting", ["monotone", "dudt"])
+def test_the_monotone_energy_split_removes_the_clumps_of_the_default_scheme(weighting):
+    """The scene's default scheme (integrated density, no conductivity) at n = 40: the
+    monotone split keeps the densest node within 1.5x of the exact peak (measured 1.05);
+    Spheral's rate split piles the jet's flanks to 3.38x."""
+    out = shape("cylindrical", 40, density_update="integrate", conductivity=0.0,
+                energy_weighting=weighting)
+    if weighting == "monotone":
+        assert out["max_density_ratio"] < 1.5
+    else:
+        assert out["max_density_ratio"] > 3.0
+
+
+# Spheral's tests/functional/Hydro/Sedov/Sedov-spherical-3d.py: quintic B-spline, 1.51
+# nodes per h, unlimited Monaghan-Gingold Cl = 1, Cq = 0.75, rigorous sum, Courant 0.5
+SPHERAL_3D = {"kernel": "NBSpline5", "n_per_h": 1.51, "viscosity": "MonaghanGingold",
+              "Cl": 1.0, "Cq": 0.75, "density_update": "rigorous_sum", "cfl": 0.5}
+
+
+@functools.lru_cache(maxsize=None)
+def spheral_3d(weighting, n=12):
+    problem = scene(Sedov, geometry="spherical", n=n, energy_weighting=weighting,
+                    **SPHERAL_3D).build()
+    run(problem)
+    nodes = problem.db.node_lists[0]
+    L1 = problem.errors(problem.db, problem.goal_time)["mass density"]["L1"]
+    return float(nodes.specific_thermal_energy[:].min()), L1
+
+
+def test_spherical_blast_keeps_cold_gas_at_positive_energy_in_spherals_setup():
+    """Spheral's 3D set-up at n = 12 to the goal time: with the monotone split every
+    specific thermal energy stays positive (measured min +0.023) and the density L1 behind
+    the shock is 0.33 (at n = 20: +8e-4 and 0.31)."""
+    e_min, L1 = spheral_3d("monotone")
+    assert e_min >= 0.0
+    assert L1 < 0.45
+
+
+def test_spherical_blast_in_spherals_setup_with_the_rate_split_goes_below_zero():
+    """The same run with Spheral's rate split: cold nodes ahead of the blast take half of
+    their cooling pairs' work and go below zero (measured min -0.097, L1 0.47; at n = 20:
+    -0.84 and 3.2, with 1.8x the exact peak density against 0.56x)."""
+    e_min, L1 = spheral_3d("dudt")
+    assert e_min < -0.05
+    assert L1 > 0.45
 
 
 def test_wendland_kernel_gets_its_own_nodes_per_h():

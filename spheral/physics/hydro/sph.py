@@ -45,7 +45,8 @@ from ..._kernels._registry import claim_data, field_data
 from . import _passes
 from ._image_pairs import image_pairs
 from ._layout import layout_of
-from .policies import PairAccelerations, PressurePolicy, SoundSpeedPolicy, SpecificThermalEnergyPolicy
+from .policies import (ENERGY_WEIGHTINGS, PairAccelerations, PressurePolicy, SoundSpeedPolicy,
+                       SpecificThermalEnergyPolicy)
 
 __all__ = ["SPH", "DENSITY_UPDATES"]
 
@@ -81,6 +82,11 @@ class SPH(Physics):
     compatible_energy : bool, optional
         Owen (2014) compatibly differenced energy (default True): total energy is
         conserved to round-off.
+    energy_weighting : {"monotone", "dudt"}, optional
+        How the compatible energy splits each pair's work between its two nodes:
+        "monotone" (default) moves their specific energies towards each other where they
+        differ, so a cold node is not cooled below zero next to a hot one; "dudt" is
+        Spheral's split by the energy rates (see :class:`SpecificThermalEnergyPolicy`).
     gradh : bool, optional
         Grad-h correction :math:`\Omega_i` (default True).
     xsph : bool, optional
@@ -156,7 +162,7 @@ class SPH(Physics):
     def __init__(self, db, kernel, Q=None, cfl=0.25, compatible_energy=True, gradh=True,
                  xsph=False, density_update="rigorous_sum", h_update="ideal",
                  epsilon_tensile=0.0, n_tensile=4.0, correct_velocity_gradient=True,
-                 conductivity=0.0):
+                 conductivity=0.0, energy_weighting="monotone"):
         super().__init__()
         for attr in ("kind", "norm", "kernel_extent", "dim"):
             if not hasattr(kernel, attr):
@@ -193,6 +199,10 @@ class SPH(Physics):
             Q.kernel = kernel  # for the viscosity's start-up velocity gradient
         self.cfl = _check_number("cfl", cfl, 0.0, lo_open=True)
         self.compatible_energy = bool(compatible_energy)
+        if energy_weighting not in ENERGY_WEIGHTINGS:
+            raise ValidationError(f"SPH: parameter 'energy_weighting' must be one of "
+                                  f"{list(ENERGY_WEIGHTINGS)}, got {energy_weighting!r}")
+        self.energy_weighting = energy_weighting
         self.gradh = bool(gradh)
         self.xsph = bool(xsph)
         self.density_update = density_update
@@ -359,7 +369,8 @@ class SPH(Physics):
         cached = self._policy_cache.get("|compatible energy")
         if cached is None or cached[0] is not db:
             policy = SpecificThermalEnergyPolicy(
-                refresh_ghosts=lambda fields: refresh_ghosts(db, self.boundaries, fields))
+                refresh_ghosts=lambda fields: refresh_ghosts(db, self.boundaries, fields),
+                weighting=self.energy_weighting)
             cached = self._policy_cache["|compatible energy"] = (db, policy)
         return cached[1]
 
