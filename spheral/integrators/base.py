@@ -199,9 +199,13 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     #: energy outside the equation of state's domain by at most this times the field's
     #: largest magnitude on its node list is round-off, set to the edge and counted in
     #: ``stats["domain_clamps"]``; further outside it fails the try (DomainError), which
-    #: is retried with a smaller dt. Off by default while the compatible-energy split
-    #: still leaves cold nodes measurably negative (Sedov, n = 50: -6.2e-6 at step 342),
-    #: which the check would turn into a failed run. 1e-10 is the suggested value.
+    #: is retried with a smaller dt. Off by default: the monotone split of the compatible
+    #: energy keeps a cold node out of a hot neighbour's cooling, but a pair of nodes at
+    #: zero energy (the cold start of the Noh problem) whose time-centred velocities
+    #: recede after the viscosity stopped their approach still shares a cooling between
+    #: them (-1.7e-5 of the largest energy in the first step of a perturbed 2D inflow,
+    #: falling only in proportion to dt: -1.2e-8 at dt = 1e-5), which the check would
+    #: turn into ten failed tries and a failed run. 1e-10 is the suggested value.
     domain_tolerance = None
     #: A try whose update produces NaN or infinity (:class:`~spheral.NonFiniteError`) is a
     #: failed try, retried with half the multiplier like a rejected one, and after the
