@@ -42,6 +42,12 @@ def _positions_its_ghosts(b):
             and cls._update is Boundary._update)
 
 
+
+def _keeps_cache(package):
+    """True when the package overrides Physics.save_cache (keeps data between calls)."""
+    fn = getattr(type(package), "save_cache", None)
+    return fn is not None and not getattr(fn, "_spheral_default", False)
+
 class GhostsAndConnectivity:
     """Mixin of :class:`~spheral.integrators.Integrator`: boundaries, ghosts, connectivity."""
 
@@ -73,6 +79,9 @@ class GhostsAndConnectivity:
         self.require_intersection_connectivity = ri
         self.require_connectivity = rc or rg or ro or ri
         self._boundaries = tuple(self.unique_boundary_conditions())
+        # the packages that keep data between calls outside the State (Physics.save_cache)
+        self._cached_packages = tuple(
+            p for p in self._packages if _keeps_cache(p))
         # whether some equation of state has a floor for the thermal energy (_check_domain)
         self._eos_floors = any(eos_floor(nl.eos) is not None
                                for nl in self.db.fluid_node_lists)

@@ -271,6 +271,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self._hooks_change_state = False
         self._boundaries = ()
         self._state0 = None          # the owned beginning-of-step snapshot during a step
+        self._caches0 = []           # (package, Physics.save_cache()) at the step's beginning
+        self._cached_packages = ()
         self._step_t0 = None         # clock at the beginning of the current try
         self._max_time = None
         self._lands = False          # the selected dt ends the step at max_time
@@ -492,6 +494,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self.apply_ghost_boundaries(state, derivs)
         t0 = _perf()
         self._state0 = self._reused_snapshot("beginning of step", state)
+        self._caches0 = [(p, p.save_cache()) for p in self._cached_packages]
         self._ghosts0 = tuple(nl.n_ghost for nl in self.db.node_lists)
         self.stats["snapshots"] += 1
         ps["snapshot"] += _perf() - t0
@@ -608,6 +611,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
 
     def _end_step(self):
         self._state0 = None
+        self._caches0 = []
         self._checking = False
         self._step_t0 = None
         self._where = None
@@ -630,6 +634,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             self._force_ghost_reset = True
         state.time_advance_only = False
         state.assign(snap)
+        for p, saved in self._caches0:
+            p.restore_cache(saved)
         if db.connectivity_map is not conn0[0] or db.connectivity_options != conn0[1]:
             db.connectivity_map, db.connectivity_options = conn0
         self._restore_clock(clock, multiplier)

@@ -108,8 +108,12 @@ class Physics:
 
     # -- implicit ---------------------------------------------------------------------------
     def dt_implicit(self, db, state, derivs, t):
-        """Vote on the implicit time step: ``(dt, reason)``; defaults to :meth:`dt`."""
-        return self.dt(db, state, derivs, t)
+        """Vote on the implicit time step: ``(dt, reason)``, a bound no implicit step exceeds.
+
+        The default abstains (``(0.0, "no implicit vote")``): the package's explicit
+        :meth:`dt` is the baseline of the implicit step, not a bound on it.
+        """
+        return 0.0, "no implicit vote"
 
     def max_residual(self, db, state1, state0, tol):
         """Largest residual of this package's implicit unknowns: ``(residual, reason)``.
@@ -153,6 +157,25 @@ class Physics:
 
     def enforce_boundaries(self, state, derivs):
         """Apply boundary constraints to package data after updates."""
+
+    # -- data kept between calls ----------------------------------------------------------
+    def save_cache(self):
+        """What this package keeps between calls outside the registered State and reads
+        later (the dt votes of its last derivative evaluation, say), as one object.
+
+        The rule for such data: it either lives in registered State (and is restored with
+        it), or the package overrides this hook and :meth:`restore_cache`. The integrator
+        calls ``save_cache`` at the beginning of each step and ``restore_cache`` with its
+        result after every failed try, so that the retry sees what the beginning of the
+        step saw, not what a failed (or a rejected implicit candidate's) evaluation left.
+        The default keeps nothing.
+        """
+        return None
+
+    save_cache._spheral_default = True
+
+    def restore_cache(self, saved):
+        """Put back what :meth:`save_cache` returned (see there)."""
 
     # -- restart ------------------------------------------------------------------------
     def restart_fields(self):

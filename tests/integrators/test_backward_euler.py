@@ -11,11 +11,17 @@ from spheral.state import IncrementState
 from _odes import Decay, Oscillator
 
 
+# the method itself, at the package's dt: no explicit start-up, no growth past the vote
+PURE = {"explicit_startup_cycles": 0, "explicit_fallback": False}
+
+
 def stiff_scene(cls, lam=1000.0, dt=0.1, **kw):
     nl = sph.NodeList("line", n=3, dim=1)
     db = sph.DataBase([nl])
     pkg = Decay(nl, lam=lam, vote=dt)
     pkg.y.values[:] = [1.0, -2.0, 0.5]
+    if getattr(cls, "implicit", False):
+        kw = {**PURE, "dt_max": dt, **kw}
     return cls(db, [pkg], **kw), pkg
 
 
@@ -24,7 +30,7 @@ def test_a_poor_explicit_guess_is_not_used_as_newton_start():
     # there, Newton converges to the other root of y - 1 + 10 y^2 = 0, y = -0.370
     nl = sph.NodeList("line", n=1, dim=1)
     pkg = Quadratic(nl, k=50.0, vote=0.2)
-    integ = BackwardEuler(sph.DataBase([nl]), [pkg])
+    integ = BackwardEuler(sph.DataBase([nl]), [pkg], **PURE)
     integ.step(10.0)
     assert integ.stats["rejected_steps"] == 0
     assert pkg.y.values[0] == pytest.approx((-1.0 + np.sqrt(41.0)) / 20.0, rel=1e-9)
@@ -95,7 +101,7 @@ def test_nonlinear_step_solves_the_backward_euler_equation():
     pkg = Quadratic(nl, k=50.0, vote=0.2)
     pkg.y.values[:] = [1.0, 3.0]
     y0 = pkg.y.values.copy()
-    integ = BackwardEuler(db, [pkg])
+    integ = BackwardEuler(db, [pkg], **PURE)
     integ.step(10.0)
     a = 50.0 * 0.2  # y = y0 - a y^2  ->  y = (-1 + sqrt(1 + 4 a y0)) / (2 a)
     np.testing.assert_allclose(pkg.y.values, (-1.0 + np.sqrt(1.0 + 4.0 * a * y0)) / (2.0 * a),
@@ -106,7 +112,7 @@ def test_failed_solves_are_retried_then_reported():
     nl = sph.NodeList("line", n=2, dim=1)
     db = sph.DataBase([nl])
     pkg = Quadratic(nl, k=50.0, vote=0.2)
-    integ = BackwardEuler(db, [pkg], max_iterations=1, predictor="none")
+    integ = BackwardEuler(db, [pkg], max_iterations=1, predictor="none", **PURE)
     y0 = pkg.y.values.copy()
     with pytest.raises(StepFailedError, match="nonlinear solve"):
         integ.step(10.0)
@@ -124,7 +130,7 @@ def test_implicit_vote_bounds_the_growing_multiplier():
             return (0.0105, "implicit bound")
 
     pkg = Votes(nl, lam=1.0, vote=0.01)
-    integ = BackwardEuler(db, [pkg])
+    integ = BackwardEuler(db, [pkg], dt_law="spheral", **PURE)
     dts = []
     for _ in range(8):
         integ.step(10.0)
@@ -132,7 +138,30 @@ def test_implicit_vote_bounds_the_growing_multiplier():
     expected = [min(0.01 * 1.01 ** k, 0.0105) for k in range(8)]
     np.testing.assert_allclose(dts, expected, rtol=1e-14)
     assert integ.dt_reason == "implicit vote: implicit bound"
-    assert integ.dt_multiplier == pytest.approx(1.01 ** 8)
+    # the cap is kept (Spheral's selectDt multiplies by min(1, dtImp/dt)): the multiplier
+    # is the capped 1.05 grown once
+    assert integ.dt_multiplier == pytest.approx(1.05 * 1.01)
+
+
+def test_the_default_law_reaches_the_implicit_vote_in_a_few_steps():
+    """dt_law="grow": x2 per accepted step up to the implicit vote (a true cap), x1/2 per
+    failed try; Spheral's law would need 231 steps to grow by 10."""
+    nl = sph.NodeList("line", n=2, dim=1)
+    db = sph.DataBase([nl])
+
+    class Votes(Decay):
+        def dt_implicit(self, db, state, derivs, t):
+            return (0.1, "implicit bound")
+
+    integ = BackwardEuler(db, [Votes(nl, lam=1.0, vote=0.01)], **PURE)
+    dts = []
+    for _ in range(6):
+        integ.step(10.0)
+        dts.append(integ.last_dt)
+    np.testing.assert_allclose(dts, [0.01, 0.02, 0.04, 0.08, 0.1, 0.1], rtol=1e-14)
+    assert integ.dt_reason == "implicit vote: implicit bound"
+    integ._after_rejection(1)
+    assert integ.dt_multiplier == pytest.approx(0.5 * 20.0)
 
 
 def test_theta_and_options_are_validated(line):
@@ -152,7 +181,7 @@ def test_serialization_round_trip(line):
     nl.position.values[:, 0] = [1.0, 2.0, 3.0]
     nl.velocity.values[:, 0] = [-1.0, 0.0, 4.0]
     osc = Oscillator(nl)
-    integ = BackwardEuler(db, [osc])
+    integ = BackwardEuler(db, [osc], **PURE)
     state = sph.State(db, [osc])
     derivs = sph.StateDerivatives(db, [osc])
     osc.evaluate_derivatives(0.0, 0.1, db, state, derivs)
@@ -167,7 +196,7 @@ def test_serialization_round_trip(line):
 
 def test_residuals_need_package_support(line):
     nl, db = line
-    integ = BackwardEuler(db, [Decay(nl)])
+    integ = BackwardEuler(db, [Decay(nl)], **PURE)
     state = sph.State(db, integ.packages)
     with pytest.raises(sph.PhysicsError, match="Decay"):
         integ.compute_residuals(state, state)

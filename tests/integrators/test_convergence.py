@@ -15,13 +15,19 @@ from _odes import Decay, Oscillator, advance, measured_orders
 TOLERANCE = 0.15
 
 
+def pure(cls):
+    """The method alone: an implicit integrator without its explicit start-up steps."""
+    return ({"explicit_startup_cycles": 0, "explicit_fallback": False}
+            if getattr(cls, "implicit", False) else {})
+
+
 def decay_error(cls, n_steps, t_end=1.0, lam=1.0):
     nl = sph.NodeList("line", n=4, dim=1)
     db = sph.DataBase([nl])
     y0 = np.array([1.0, 2.0, 0.5, -1.0])
     pkg = Decay(nl, lam=lam)
     pkg.y.values[:] = y0
-    integ = cls(db, [pkg], dt_max=t_end / n_steps)
+    integ = cls(db, [pkg], dt_max=t_end / n_steps, **pure(cls))
     advance(integ, t_end)
     assert integ.current_time == t_end
     return np.max(np.abs(pkg.y.values - y0 * np.exp(-lam * t_end)))
@@ -35,7 +41,7 @@ def oscillator_error(cls, n_steps, t_end=2.0, omega=1.5):
     nl.position.values[:] = x0
     nl.velocity.values[:] = v0
     pkg = Oscillator(nl, omega=omega)
-    integ = cls(db, [pkg], dt_max=t_end / n_steps)
+    integ = cls(db, [pkg], dt_max=t_end / n_steps, **pure(cls))
     advance(integ, t_end)
     c, s = np.cos(omega * t_end), np.sin(omega * t_end)
     x = x0 * c + v0 / omega * s

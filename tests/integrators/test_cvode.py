@@ -19,6 +19,7 @@ def decay_scene(lam=50.0, vote=0.1, **kw):
     db = sph.DataBase([nl])
     pkg = Decay(nl, lam=lam, vote=vote)
     pkg.y.values[:] = [1.0, -2.0, 0.5]
+    kw = {"explicit_startup_cycles": 0, "explicit_fallback": False, "dt_max": vote, **kw}
     return CVODEIntegrator(db, [pkg], **kw), pkg
 
 
@@ -49,7 +50,7 @@ def oscillator_error(rtol, n_steps=40, t_end=2.0, omega=1.5):
     nl.position.values[:] = x0
     nl.velocity.values[:] = v0
     integ = CVODEIntegrator(sph.DataBase([nl]), [Oscillator(nl, omega=omega)], rtol=rtol,
-                            dt_max=t_end / n_steps)
+                            dt_max=t_end / n_steps, explicit_startup_cycles=0)
     advance(integ, t_end)
     c, s = np.cos(omega * t_end), np.sin(omega * t_end)
     return max(np.max(np.abs(nl.position.values - (x0 * c + v0 / omega * s))),

@@ -32,7 +32,7 @@ def test_no_connectivity_and_no_ghosts_when_nothing_needs_them(integrator_cls):
     db = sph.DataBase([nl])
     forbid_connectivity(db)
     pkg = Decay(nl, vote=0.01)
-    integ = integrator_cls(db, [pkg])
+    integ = integrator_cls(db, [pkg], dt_max=0.01)
     for _ in range(100):
         integ.step(10.0)
     assert integ.stats["steps"] == 100

@@ -64,9 +64,9 @@ class BackwardEuler(ImplicitIntegrator):
     \\Delta t`. Deliberate change (DESIGN.md): Spheral solves :math:`F = 0` with SUNDIALS'
     KINSOL, which scikit-sundae does not offer; here it is
     :func:`scipy.optimize.newton_krylov` (Jacobian-free Newton-Krylov, LGMRES inner
-    solver; Knoll & Keyes 2004, J. Comput. Phys. 193, 357). Spheral's first explicit
-    cycles are not taken: they would be unstable exactly where an implicit method is
-    wanted. Spheral ``src/Integrator/BackwardEuler.cc``,
+    solver; Knoll & Keyes 2004, J. Comput. Phys. 193, 357). The explicit start-up
+    cycles and the multiplier's law are those of :class:`ImplicitIntegrator`. Spheral
+    ``src/Integrator/BackwardEuler.cc``,
     ``ImplicitIntegrationVectorOperator.cc``.
 
     Examples
@@ -90,7 +90,7 @@ class BackwardEuler(ImplicitIntegrator):
                 f"{owner}: parameter 'predictor' must be one of {_PREDICTORS}, got {predictor!r}")
         self.predictor = predictor
 
-    def _step(self, max_time, state, derivs):
+    def _implicit_step(self, max_time, state, derivs):
         t = self.current_time
         beta = self.beta
         self.pre_step_initialize(state, derivs)

@@ -13,35 +13,63 @@ import math
 import numpy as np
 
 from ... import parallel
-from ...errors import IntegratorError, NonFiniteError
+from ...errors import DomainError, IntegratorError, NonFiniteError, ValidationError
 from ..base import Integrator
-from .._params import Real, check
+from .._params import Integer, Real, check
+from ..synchronous_rk2 import SynchronousRK2
 
-__all__ = ["ImplicitIntegrator"]
+__all__ = ["ImplicitIntegrator", "DT_LAWS"]
 
 
 class Unevaluable(Exception):
     """A candidate state produced NaN/inf: the try has failed (dt will be reduced)."""
 
+
+class _ExplicitNotAdmissible(Exception):
+    """The explicit start-up step would be shorter than dt_min: take the implicit one."""
+
 _PARAMS = {
-    "max_allowed_dt_multiplier": Real(low=1.0),
+    "max_allowed_dt_multiplier": Real(low=1.0, allow_inf=True),
+    "multiplier_growth": Real(low=1.0),
     "rtol": Real(low=0.0, low_open=True),
     "atol": Real(low=0.0),
+    "explicit_startup_cycles": Integer(low=0),
 }
+#: the laws of the dt multiplier (ImplicitIntegrator.dt_law)
+DT_LAWS = ("grow", "spheral")
+# what a failed try multiplies the multiplier by under each law
+_SHRINK = {"grow": 0.5, "spheral": 0.95}
 
 
 class ImplicitIntegrator(Integrator):
-    """Base of implicit integrators (Spheral ``ImplicitIntegrator``).
+    r"""Base of implicit integrators (Spheral ``ImplicitIntegrator``).
 
     Differences from :class:`~spheral.integrators.Integrator`:
 
-    * :meth:`select_dt` takes the explicit votes (``Physics.dt``) as the baseline and
-      lets the multiplier exceed 1, bounded by the implicit votes
-      (``Physics.dt_implicit``): ``dt = dt_explicit * min(m, dt_implicit / dt_explicit)``
-      before the growth limit and bounds.
-    * The multiplier persists across steps: after an accepted step it grows by 1%, up to
-      ``max_allowed_dt_multiplier``; a failed solve scales it by 0.95 (Spheral's factors).
+    * :meth:`select_dt` takes the smallest explicit vote (``Physics.dt``)
+      :math:`\Delta t_e` as the baseline and lets a persistent multiplier :math:`m`
+      exceed 1: :math:`\Delta t = m\,\Delta t_e`, never above the smallest implicit vote
+      (``Physics.dt_implicit``; a package that does not vote abstains), where the
+      multiplier is cut to :math:`\Delta t_i/\Delta t_e` for good. Then the growth limit
+      and the bounds of :class:`~spheral.integrators.Integrator` apply.
+    * ``dt_law="grow"`` (default): an accepted implicit step multiplies :math:`m` by
+      ``multiplier_growth`` (default 2), a failed try by 1/2, so the step reaches the
+      implicit vote within a few steps. ``dt_law="spheral"``: Spheral's law, x1.01 per
+      accepted step (its x1.2 branch cannot fire), x0.95 per failed try, capped at
+      ``max_allowed_dt_multiplier`` (100). Deliberate change: Spheral's law gives a few
+      times fewer steps than an explicit method over a few hundred steps, not the factor
+      a stiff problem allows.
+    * The first ``explicit_startup_cycles`` cycles (default 4, Spheral's
+      ``currentCycle() < 4``), and every step while :math:`m < 1` (with
+      ``explicit_fallback``, the default), are explicit
+      SynchronousRK2 steps of :math:`\min(m, 1)\,\Delta t_e`, as Spheral's
+      BackwardEuler does: an explicit step at the explicit vote is stable by the votes'
+      own definition, and it starts the implicit one from a consistent state. Skipped
+      where that dt would be below ``dt_min``.
     * :meth:`compute_residuals` is the global maximum of the packages' ``max_residual``.
+    * Policies that offer an ``implicit_form`` (the compatible specific thermal energy)
+      are replaced by it for the step: the implicit methods solve for the independent
+      state, and the compatible split is an update between two explicit stages.
 
     Parameters
     ----------
@@ -51,8 +79,18 @@ class ImplicitIntegrator(Integrator):
         Convergence of the nonlinear solve: every component of the residual within
         ``atol + rtol * m``, ``m`` a magnitude of the component's field (see the concrete
         method). ``rtol > 0``; defaults 1e-10 and 0.
+    dt_law : {"grow", "spheral"}, optional
+        The multiplier's law (above; default "grow").
+    multiplier_growth : float, optional
+        Factor per accepted implicit step under ``dt_law="grow"`` (default 2).
     max_allowed_dt_multiplier : float, optional
-        Largest multiplier (default 100, Spheral's ``mMaxAllowedDtMultiplier``).
+        Largest multiplier (default: 100, Spheral's ``mMaxAllowedDtMultiplier``, under
+        "spheral"; unbounded under "grow", where the implicit votes and ``dt_max`` bound
+        the step).
+    explicit_startup_cycles : int, optional
+        Explicit cycles at the start (default 4; 0 for none).
+    explicit_fallback : bool, optional
+        Explicit steps while the multiplier is below 1 (default True).
 
     Raises
     ------
@@ -64,29 +102,51 @@ class ImplicitIntegrator(Integrator):
     implicit = True
     checks_dt = False
 
-    def __init__(self, db, packages=(), *, rtol=1e-10, atol=0.0,
-                 max_allowed_dt_multiplier=100.0, **time_controls):
+    def __init__(self, db, packages=(), *, rtol=1e-10, atol=0.0, dt_law="grow",
+                 multiplier_growth=2.0, max_allowed_dt_multiplier=None,
+                 explicit_startup_cycles=4, explicit_fallback=True, **time_controls):
         super().__init__(db, packages, **time_controls)
         owner = type(self).__name__
         self.rtol = check(owner, "rtol", rtol, _PARAMS)
         self.atol = check(owner, "atol", atol, _PARAMS)
+        if dt_law not in DT_LAWS:
+            raise ValidationError(f"{owner}: parameter 'dt_law' must be one of "
+                                  f"{list(DT_LAWS)}, got {dt_law!r}")
+        self.dt_law = dt_law
+        self.multiplier_growth = check(owner, "multiplier_growth", multiplier_growth, _PARAMS)
+        if max_allowed_dt_multiplier is None:
+            max_allowed_dt_multiplier = 100.0 if dt_law == "spheral" else math.inf
         self.max_allowed_dt_multiplier = check(
             owner, "max_allowed_dt_multiplier", max_allowed_dt_multiplier, _PARAMS)
+        self.explicit_startup_cycles = check(owner, "explicit_startup_cycles",
+                                             explicit_startup_cycles, _PARAMS)
+        self.explicit_fallback = bool(explicit_fallback)
         self.max_good_dt_multiplier = 1.0
         self.num_explicit_steps = 0
         self.num_implicit_steps = 0
         self.solver_iterations = 0
+        self._explicit_now = False
 
     # -- multiplier ----------------------------------------------------------------------
     def _after_rejection(self, attempt):
-        self._dt_multiplier = min(self.max_allowed_dt_multiplier, 0.95 * self._dt_multiplier)
+        self._dt_multiplier = min(self.max_allowed_dt_multiplier,
+                                  _SHRINK[self.dt_law] * self._dt_multiplier)
 
     def _after_success(self):
-        # Spheral sets the good multiplier to the current one and then grows by 1.2 only
-        # below 0.9 of it, i.e. never: the net rule is a 1% growth per accepted step
         m = self._dt_multiplier
-        self.max_good_dt_multiplier = m
-        grow = 1.2 if m < 0.9 * self.max_good_dt_multiplier else 1.01
+        if self._explicit_now:
+            # an explicit step (at most the explicit vote) grows the multiplier back to 1
+            # by the law's own factor, not past it
+            grow = self.multiplier_growth if self.dt_law == "grow" else 1.01
+            self._dt_multiplier = max(m, min(1.0, m * grow))
+            return
+        if self.dt_law == "grow":
+            grow = self.multiplier_growth
+        else:
+            # Spheral sets the good multiplier to the current one and then grows by 1.2
+            # only below 0.9 of it, i.e. never: the net rule is a 1% growth per step
+            self.max_good_dt_multiplier = m
+            grow = 1.2 if m < 0.9 * self.max_good_dt_multiplier else 1.01
         self._dt_multiplier = min(self.max_allowed_dt_multiplier, m * grow)
 
     def _warn_unchecked_try(self):
@@ -101,6 +161,37 @@ class ImplicitIntegrator(Integrator):
 
     step.__doc__ = Integrator.step.__doc__
 
+    @staticmethod
+    def _implicit_policies(state):
+        """Replace the policies that offer an ``implicit_form`` by it (for this step's
+        State, which the next step builds anew)."""
+        for key, policy in list(state.update_order()):
+            form = getattr(policy, "implicit_form", None)
+            if form is not None:
+                state.remove_policy(key)
+                for k, p in form(key, state):
+                    state.add_policy(k, p)
+
+    def _step(self, max_time, state, derivs):
+        """An explicit SynchronousRK2 step in the start-up cycles and below multiplier 1,
+        else the concrete implicit step (:meth:`_implicit_step`)."""
+        self._explicit_now = False
+        if (self._current_cycle < self.explicit_startup_cycles
+                or (self.explicit_fallback and self._dt_multiplier < 1.0)):
+            self._explicit_now = True
+            try:
+                if SynchronousRK2._step(self, max_time, state, derivs):
+                    self.num_explicit_steps += 1
+                    return True
+                return False
+            except _ExplicitNotAdmissible:
+                self._explicit_now = False
+        self._implicit_policies(state)
+        return self._implicit_step(max_time, state, derivs)
+
+    def _implicit_step(self, max_time, state, derivs):
+        raise NotImplementedError(f"{type(self).__name__} must implement _implicit_step")
+
     # -- dt ---------------------------------------------------------------------------------
     def select_dt(self, dt_min, dt_max, state, derivs):
         """Explicit vote times the multiplier, the multiplier bounded by the implicit votes.
@@ -110,8 +201,10 @@ class ImplicitIntegrator(Integrator):
         t = self.current_time
         dt_exp, limiter, reason = dt_max, "integrator", "dt_max"
         dt_imp, imp_limiter, imp_reason = math.inf, None, None
+        votes = self._last_votes = []
         for p in self._packages:
             vote, why = self._vote(p, state, derivs, t)
+            votes.append((p, vote, why))
             if 0.0 < vote < dt_exp:
                 dt_exp, limiter, reason = vote, p, why
             self._where = ("dt_implicit", p)
@@ -121,10 +214,16 @@ class ImplicitIntegrator(Integrator):
             if 0.0 < ivote < dt_imp:
                 dt_imp, imp_limiter, imp_reason = ivote, p, iwhy
         self._where = None
-        m = self._dt_multiplier
-        if math.isfinite(dt_imp) and dt_exp * m > dt_imp:
-            m = dt_imp / dt_exp
-            limiter, reason = imp_limiter, f"implicit vote: {imp_reason}"
+        if self._explicit_now:
+            m = min(self._dt_multiplier, 1.0)
+            if dt_exp * m < dt_min:
+                raise _ExplicitNotAdmissible()
+        else:
+            m = self._dt_multiplier
+            if math.isfinite(dt_imp) and dt_exp * m > dt_imp:
+                # a true cap, kept: the next growth starts from the capped step
+                m = self._dt_multiplier = dt_imp / dt_exp
+                limiter, reason = imp_limiter, f"implicit vote: {imp_reason}"
         saved = self._dt_multiplier
         self._dt_multiplier = m
         try:
@@ -215,7 +314,7 @@ class ImplicitIntegrator(Integrator):
             self.update_state(state, derivs, dt, t, dt, dependent_only=True)
             self.after_state_update(t_eval, dt, state, derivs)
             self.compute_derivatives(t_eval, dt, state, derivs)
-        except NonFiniteError as exc:
+        except (NonFiniteError, DomainError) as exc:
             self._failure_cause = exc
             raise Unevaluable(str(exc)) from exc
         f = self.serialize_derivatives(state, derivs, pairs)

@@ -130,7 +130,7 @@ class CVODEIntegrator(ImplicitIntegrator):
         self.rhs_evaluations = 0     # CVODE's right-hand-side calls over accepted steps
         self._cvode_message = None
 
-    def _step(self, max_time, state, derivs):
+    def _implicit_step(self, max_time, state, derivs):
         CVODE = _cvode_class()
         t = self.current_time
         self.pre_step_initialize(state, derivs)

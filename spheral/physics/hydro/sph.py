@@ -742,6 +742,13 @@ class SPH(Physics):
         return b
 
     # -- time step ---------------------------------------------------------------------------------
+    def save_cache(self):
+        """The dt votes of the last derivative evaluation (what :meth:`dt` reads)."""
+        return self._votes
+
+    def restore_cache(self, saved):
+        self._votes = saved
+
     def dt(self, db, state, derivs, t):
         """The smallest Courant / viscous / divergence / acceleration vote, with its reason.
 
