@@ -9,14 +9,22 @@ sin(pi x) + 0.5 sin(7 pi x): each sine is an eigenvector, with rate
 
 Every method advances to ``--time`` with the package's dt vote being the explicit limit;
 the implicit methods may exceed it through their dt multiplier (up to
-``max_allowed_dt_multiplier``, growing 1% per accepted step as in Spheral), bounded by the
-package's implicit vote ``--implicit-dt``; within each step CVODE controls its own internal
-steps to ``rtol``, starting afresh each step (order 1, its own first step). The table
-prints wall time, steps, derivative evaluations and the max error, all from one run.
+``max_allowed_dt_multiplier``, doubling per accepted step under the default ``dt_law``),
+bounded by the package's implicit vote ``--implicit-dt``; within each step CVODE controls
+its own internal steps to ``rtol``, starting afresh each step (order 1, its own first
+step). The table prints wall time, steps, derivative evaluations and the max error, all
+from one run.
+
+The second table runs the ``conduction`` scene (the SPH HeatConduction package, a
+Gaussian pulse, ``--scene-n`` nodes) at its defaults with SynchronousRK2, BackwardEuler and
+CVODEIntegrator side by side: wall time, steps, derivative evaluations, BackwardEuler's
+Newton and Krylov iterations, CVODE's internal steps, the L1 error of the energy against
+the spreading Gaussian, and each one's ratios to SynchronousRK2's.
 
 Run::
 
     python benchmarks/bench_implicit.py [--nodes 100] [--time 0.05] [--repeat 3]
+                                        [--scene-n 400]
 """
 
 import argparse
@@ -98,6 +106,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--implicit-dt", type=float, default=2.5e-3,
                     help="the package's implicit dt vote (bounds the implicit multiplier)")
+    ap.add_argument("--scene-n", type=int, default=None,
+                    help="nodes of the conduction scene (default: the scene's, 400)")
     args = ap.parse_args(argv)
     n, t_end = args.nodes, args.time
     dx = 1.0 / (n + 1)
@@ -128,7 +138,48 @@ def main(argv=None):
         _, steps, evals, err = runs[0]
         print(f"{name:24s} {wall:9.3f} {steps:7d} {evals:8d} {err:10.2e}")
     print("\nerror: max over nodes against the exact semi-discrete solution (time error only)")
+    scene_table(args.scene_n, args.repeat)
     return 0
+
+
+def run_scene(integrator, n):
+    from spheral.scenes.conduction import Conduction
+
+    opts = {"integrator": integrator} if n is None else {"integrator": integrator, "n": n}
+    problem = Conduction(**opts).build()
+    integ = problem.integrator
+    t0 = time.perf_counter()
+    while integ.current_time < problem.goal_time:
+        integ.step(problem.goal_time)
+    wall = time.perf_counter() - t0
+    L1 = problem.errors(problem.db, problem.goal_time)["specific thermal energy"]["L1"]
+    return wall, dict(integ.stats), L1
+
+
+def scene_table(n, repeat):
+    print(f"\nconduction scene ({'default n' if n is None else f'n = {n}'}), best wall time of "
+          f"{repeat}; ratios to SynchronousRK2")
+    head = (f"{'integrator':16s} {'wall s':>7s} {'steps':>6s} {'evals':>6s} {'newton':>6s} "
+            f"{'krylov':>6s} {'cvode':>6s} {'L1 eps':>9s} {'wall x':>7s} {'steps x':>8s} "
+            f"{'evals x':>8s} {'L1 x':>6s}")
+    print(head)
+    print("-" * len(head))
+    base = None
+    for name in ("SynchronousRK2", "BackwardEuler", "CVODEIntegrator"):
+        try:
+            runs = [run_scene(name, n) for _ in range(repeat)]
+        except IntegratorError as exc:
+            print(f"{name:16s} not run: {exc}")
+            continue
+        wall = min(r[0] for r in runs)
+        _, st, L1 = runs[0]
+        row = (wall, st["steps"], st["derivative_evaluations"], L1)
+        base = base or row
+        print(f"{name:16s} {wall:7.3f} {st['steps']:6d} {st['derivative_evaluations']:6d} "
+              f"{st['newton_iterations']:6d} {st['krylov_iterations']:6d} "
+              f"{st['solver_steps']:6d} {L1:9.2e} {wall / base[0]:7.3f} "
+              f"{st['steps'] / base[1]:8.4f} {st['derivative_evaluations'] / base[2]:8.3f} "
+              f"{L1 / base[3]:6.2f}")
 
 
 if __name__ == "__main__":

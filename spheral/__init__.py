@@ -43,6 +43,7 @@ from .physics.viscosity import (
     MonaghanGingoldViscosity,
 )
 from .physics.smoothing_scale import SmoothingScale, iterate_ideal_h
+from .physics.conduction import HeatConduction
 from .integrators import *  # noqa: F401,F403
 from .integrators import __all__ as _integrators_all
 from .controller import Controller, conserved_totals
@@ -83,6 +84,7 @@ __all__ = [
     "PeriodicBoundary",
     "ConstantVelocityBoundary",
     "SPH",
+    "HeatConduction",
     "PressurePolicy",
     "SoundSpeedPolicy",
     "SpecificThermalEnergyPolicy",

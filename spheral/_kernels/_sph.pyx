@@ -9,7 +9,7 @@
 #                      the processor has it (select_simd, driven by _simd.pyx)
 #   _sph_nodes.pyx     finish_nodes (per-node completion), compatible_energy
 #   _sph_gradient.pyx  velocity_gradient (the viscosity's start-up velocity gradient)
-#   _sph_conduction.pyx conduction (the artificial-conductivity energy rate)
+#   _sph_conduction.pyx conduction (the artificial-conductivity energy rate), heat_conduction
 #   _sph_common.pxd    dimension tags, tensor and scalar helpers
 #   _sph_kernel.pxd    the analytic kernels evaluated a block of distances at a time
 #
@@ -63,13 +63,13 @@
 from spheral._kernels import _sph_density, _sph_hydro
 from spheral._kernels import _simd
 from spheral._kernels._sph_gradient import velocity_gradient
-from spheral._kernels._sph_conduction import conduction
+from spheral._kernels._sph_conduction import conduction, heat_conduction, heat_conduction_pairs
 from spheral._kernels._sph_nodes import FinishPass, compatible_energy, finish_nodes
 
 __all__ = ["density_sum", "density_nodes", "zeroth_moment_sum", "kernel_values", "sph_pairs",
            "HydroPass", "run_hydro_pass", "FinishPass",
-           "finish_nodes", "compatible_energy", "velocity_gradient", "conduction", "select_simd",
-           "simd_in_use"]
+           "finish_nodes", "compatible_energy", "velocity_gradient", "conduction",
+           "heat_conduction", "heat_conduction_pairs", "select_simd", "simd_in_use"]
 
 # the passes that have an AVX2 build: module -> the names this module takes from it
 _BUILDS = {"_sph_density": ("density_sum", "density_nodes", "zeroth_moment_sum",

@@ -17,6 +17,22 @@
 # the internal ones. D. J. Price, J. Comput. Phys. 227, 10040-10057 (2008), eq. 28 with
 # the signal speed of eq. 30. tests/physics/test_conduction.py holds this pass to a numpy
 # reference.
+#
+# The same pass gives the physical heat conduction of spheral.physics.HeatConduction
+# (mode 1), with the node's conductivity kappa in the place of P and its temperature T in
+# that of eps, in the pairwise form of Brookshaw (1985) with the harmonic-mean
+# conductivity of Cleary & Monaghan (1999):
+#
+#   k_ij = 4 kappa_i kappa_j / (kappa_i + kappa_j)       (0 when both are 0)
+#   q_ij = k_ij (T_i - T_j) F_ij / (|r| rho_i rho_j)
+#   (deps/dt)_i -= m_j q_ij        (deps/dt)_j += m_i q_ij
+#
+# which is -sum_j m_j k_ij (T_i - T_j) r . grad W_ij / (r^2 rho_i rho_j), the SPH second
+# derivative of Brookshaw, Proc. Astron. Soc. Aust. 6, 207 (1985), eq. 4; P. W. Cleary and
+# J. J. Monaghan, J. Comput. Phys. 148, 227 (1999), eq. 8. It conserves the thermal energy
+# pair by pair as well.
+
+import numpy as np
 
 from libc.math cimport sqrt, fabs
 from libc.stdint cimport int64_t
@@ -29,7 +45,7 @@ from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
 cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
-                            const int64_t* pj, int kind, double norm, double alpha,
+                            const int64_t* pj, int kind, double norm, double alpha, int mode,
                             const double* x, const double* H, const double* m,
                             const double* rho, const double* P, const double* eps,
                             double* out, const unsigned char* ghost) noexcept nogil:
@@ -42,7 +58,8 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
     cdef double w[2 * _BLOCK]
     cdef double dw[2 * _BLOCK]
     cdef double hh[3]
-    cdef double Fi, Fj, rb, q
+    cdef double Fi, Fj, rb, q, ks, rr
+    cdef int a
     while k0 < npairs:
         nb = npairs - k0
         if nb > _BLOCK:
@@ -60,8 +77,21 @@ cdef void _conduction_pairs(const Dim* tag, Py_ssize_t npairs, const int64_t* pi
             if eta[2 * p + 1] > 0.0:
                 _matvec(&H[j * D * D], &hr[6 * p + 3], hh, D)
                 Fj = fabs(dw[2 * p + 1]) * _det(&H[j * D * D], D) * _norm(hh, D) / eta[2 * p + 1]
-            rb = 0.5 * (rho[i] + rho[j])
-            q = alpha * sqrt(fabs(P[i] - P[j]) / rb) * (eps[i] - eps[j]) * 0.5 * (Fi + Fj) / rb
+            if mode == 0:
+                rb = 0.5 * (rho[i] + rho[j])
+                q = alpha * sqrt(fabs(P[i] - P[j]) / rb) * (eps[i] - eps[j]) * 0.5 * (Fi + Fj) / rb
+            else:
+                ks = P[i] + P[j]
+                rr = 0.0
+                for a in range(D):
+                    rr = rr + r[3 * p + a] * r[3 * p + a]
+                q = 0.0
+                if ks > 0.0 and rr > 0.0:
+                    q = (4.0 * P[i] * P[j] / ks) * 0.5 * (Fi + Fj) / (sqrt(rr) * rho[i] * rho[j])
+                if mode == 3:
+                    out[k0 + p] = q         # the pair's coefficient (pair_out)
+                    continue
+                q = q * (eps[i] - eps[j])
             out[i] -= m[j] * q
             if ghost == NULL or not ghost[j]:
                 out[j] += m[i] * q
@@ -75,6 +105,7 @@ cdef struct _ConductionJob:
     int kind
     double norm
     double alpha
+    int mode
     const double* x
     const double* H
     const double* m
@@ -90,13 +121,13 @@ cdef void _conduction_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexc
     cdef const _ConductionJob* J = <const _ConductionJob*> job
     if J.dim == 1:
         _conduction_pairs(<_D1*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
-                          J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
     elif J.dim == 2:
         _conduction_pairs(<_D2*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
-                          J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
     else:
         _conduction_pairs(<_D3*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
-                          J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
 
 
 def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,
@@ -112,17 +143,58 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
     block on up to ``nthreads`` threads, the same rates for any thread count; the rows
     flagged in ``ghost_rows`` take no pair sums.
     """
+    _run("conduction", 0, pi, pj, dim, kind, norm, alpha, x, H, m, rho, P, eps, out,
+         blocks, ghost_rows, nthreads)
+
+
+def heat_conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
+                    double norm, const double[:, ::1] x, const double[:, ::1] H,
+                    const double[::1] m, const double[::1] rho, const double[::1] kappa,
+                    const double[::1] T, double[::1] out, blocks=None, ghost_rows=None,
+                    int nthreads=1):
+    """The heat-conduction energy rate of every node into ``out`` (N,), overwritten: the
+    pairwise Brookshaw / Cleary-Monaghan form with conductivities ``kappa`` and
+    temperatures ``T`` (N,) (see the module header). Arguments as for :func:`conduction`.
+    """
+    _run("heat_conduction", 1, pi, pj, dim, kind, norm, 0.0, x, H, m, rho, kappa, T, out,
+         blocks, ghost_rows, nthreads)
+
+
+def heat_conduction_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
+                          double norm, const double[:, ::1] x, const double[:, ::1] H,
+                          const double[::1] rho, const double[::1] kappa,
+                          double[::1] out):
+    """Each pair's coefficient ``q_ij / (T_i - T_j)`` of the heat conduction into ``out``
+    (npairs,): node i's rate is ``-sum_j m_j q_ij``, so the Jacobian of the rates by the
+    temperatures has ``m_j q_ij`` off the diagonal (the conductivities held fixed)."""
+    cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
+    _check_rows("out", out.shape[0], npairs)
+    ones = np.ones(n)
+    if npairs == 0:
+        return
+    _run("heat_conduction_pairs", 3, pi, pj, dim, kind, norm, 0.0, x, H, ones, rho, kappa,
+         ones, out, None, None, 1, npairs)
+
+
+cdef _run(str name, int mode, const int64_t[::1] pi, const int64_t[::1] pj, int dim,
+          int kind, double norm, double alpha, const double[:, ::1] x,
+          const double[:, ::1] H, const double[::1] m, const double[::1] rho,
+          const double[::1] P, const double[::1] eps, double[::1] out, blocks, ghost_rows,
+          int nthreads, Py_ssize_t n_out=-1):
     cdef _Sched S
     cdef const unsigned char* ghost = NULL
     if dim < 1 or dim > 3:
-        raise ValueError(f"_sph.conduction: dim must be 1, 2 or 3, got {dim}")
+        raise ValueError(f"_sph.{name}: dim must be 1, 2 or 3, got {dim}")
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
-    _check_pairs("conduction", pi, pj, n)
+    _check_pairs(name, pi, pj, n)
     _check_rows("x", x.shape[0], n, x.shape[1], dim)
     _check_rows("H", H.shape[0], n, H.shape[1], dim * dim)
-    for name, arr in (("m", m), ("rho", rho), ("P", P), ("eps", eps), ("out", out)):
-        _check_rows(name, arr.shape[0], n)
-    _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.conduction", &ghost)
+    names = ("P", "eps") if mode == 0 else ("kappa", "T")
+    for what, arr in (("m", m), ("rho", rho), (names[0], P), (names[1], eps)):
+        _check_rows(what, arr.shape[0], n)
+    if n_out < 0:
+        _check_rows("out", out.shape[0], n)
+    _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph." + name, &ghost)
     if n == 0:
         return
     cdef const int64_t* ppi = &pi[0] if npairs else NULL
@@ -134,6 +206,7 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
     J.kind = kind
     J.norm = norm
     J.alpha = alpha
+    J.mode = mode
     J.x = &x[0, 0]
     J.H = &H[0, 0]
     J.m = &m[0]
@@ -143,5 +216,6 @@ def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, 
     J.out = &out[0]
     J.ghost = ghost
     with nogil:
-        memset(&out[0], 0, n * sizeof(double))
+        if n_out < 0:
+            memset(&out[0], 0, n * sizeof(double))
         _run_blocks(&S, _conduction_block, &J, npairs)

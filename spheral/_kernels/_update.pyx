@@ -271,8 +271,8 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     for x in (vel, mass, acc, rate):
         if type(x) is not field_type or x._node_list is not nl or x._zero_pending:
             return False
-    if ("delta specific thermal energy conduction|" + name) in derivs._storage:
-        return False
+    if len(derivs.keys_with_prefix("delta specific thermal energy")) != 1:
+        return False        # more energy rates than the hydro's: the policy sums them
     n_total = pairs.offsets[-1]
     if mass._data.shape[0] != n_total or f._zero_pending:
         return False

@@ -14,6 +14,10 @@ COUNTERS = (
     "ghost_updates",            # ghost creations (set_ghost_nodes) and refreshes
     "domain_clamps",            # values an update left outside the EOS domain by round-off,
                                 # set to its edge (Integrator.domain_tolerance)
+    "newton_iterations",        # BackwardEuler: Newton iterations of its nonlinear solves
+    "krylov_iterations",        # BackwardEuler: inner Krylov (LGMRES) iterations of those
+    "solver_steps",             # CVODEIntegrator: CVODE's internal steps (all tries)
+    "solver_rhs_evaluations",   # CVODEIntegrator: CVODE's right-hand-side calls (all tries)
 )
 
 #: Phases timed in ``stats["phase_seconds"]`` (wall seconds, time.perf_counter).

@@ -128,6 +128,18 @@ class Physics:
             "(it does not implement max_residual)"
         )
 
+    def implicit_jacobian(self, db, state, derivs):
+        """This package's Jacobian, or an approximation of it, for preconditioning
+        implicit solves.
+
+        Optional: ``{state key: scipy.sparse matrix}``, for a scalar field, the
+        derivatives of this package's rate of the field's internal values by those values
+        (``n_internal`` square). ``BackwardEuler`` sums the packages' matrices per field
+        and preconditions its Krylov solves with the sparse LU of ``I - beta dt J``. The
+        default offers none (``None``).
+        """
+        return None
+
     # -- optional hooks (no-op defaults) ------------------------------------------------
     def initialize_problem_startup(self, db):
         """Once, before the first step: allocate package-owned fields."""

@@ -15,6 +15,7 @@ _PARAMS = {
     "max_iterations": Integer(low=1),
 }
 _PREDICTORS = ("crank-nicolson", "forward-euler", "none")
+_PRECONDITIONERS = ("jacobian", "none")
 # finite stand-in for "no relative step tolerance": scipy divides the first (infinite)
 # Newton step by it, and inf/inf would warn
 _BIG = float(np.finfo(np.float64).max)
@@ -54,6 +55,11 @@ class BackwardEuler(ImplicitIntegrator):
     predictor : {"crank-nicolson", "forward-euler", "none"}, optional
         Initial guess: Spheral's forward-Euler-then-Crank-Nicolson estimate (default), the
         forward-Euler estimate, or the beginning state.
+    preconditioner : {"jacobian", "none"}, optional
+        Preconditioner of the Krylov solves: the sparse LU of :math:`I - \\beta\\Delta t J`,
+        :math:`J` the packages' ``Physics.implicit_jacobian`` (default; the identity where
+        no package offers one), or none. ``stats["newton_iterations"]`` and
+        ``stats["krylov_iterations"]`` count the iterations.
     max_allowed_dt_multiplier : float, optional
         As for :class:`ImplicitIntegrator`.
 
@@ -80,7 +86,8 @@ class BackwardEuler(ImplicitIntegrator):
     derivative_evaluations_per_step = None
 
     def __init__(self, db, packages=(), *, beta=1.0, rtol=1e-10, atol=0.0,
-                 max_iterations=50, predictor="crank-nicolson", **kwargs):
+                 max_iterations=50, predictor="crank-nicolson", preconditioner="jacobian",
+                 **kwargs):
         super().__init__(db, packages, rtol=rtol, atol=atol, **kwargs)
         owner = type(self).__name__
         self.beta = check(owner, "beta", beta, _PARAMS)
@@ -89,6 +96,11 @@ class BackwardEuler(ImplicitIntegrator):
             raise ValidationError(
                 f"{owner}: parameter 'predictor' must be one of {_PREDICTORS}, got {predictor!r}")
         self.predictor = predictor
+        if preconditioner not in _PRECONDITIONERS:
+            raise ValidationError(
+                f"{owner}: parameter 'preconditioner' must be one of {_PRECONDITIONERS}, got "
+                f"{preconditioner!r}")
+        self.preconditioner = preconditioner
 
     def _implicit_step(self, max_time, state, derivs):
         t = self.current_time
@@ -162,6 +174,7 @@ class BackwardEuler(ImplicitIntegrator):
             if not np.all(np.isfinite(g)):
                 raise Unevaluable("the residual is not finite")
             at["u"] = np.array(u, copy=True)
+            self._last_residual = (g, pairs, state)
             return g
 
         def residual(u):
@@ -189,12 +202,36 @@ class BackwardEuler(ImplicitIntegrator):
 
         s0 = time.perf_counter()
         spent[0] = 0.0
+        stats = self.stats
+        self._solver_error = None
+        self._last_residual = None
+
+        def newton(x, f):
+            stats["newton_iterations"] += 1
+
+        # the preconditioner of the Krylov solves, applied once per Krylov iteration (which
+        # it counts): a solve with I - beta dt J of the packages' implicit_jacobian, or 1
+        solve = (self._preconditioner(state, derivs, pairs, beta * dt)
+                 if self.preconditioner == "jacobian" else None)
+
+        def precondition(v):
+            stats["krylov_iterations"] += 1
+            return v if solve is None else solve(np.asarray(v, dtype=np.float64).reshape(-1))
+
+        from scipy.sparse.linalg import LinearOperator
+        M = LinearOperator((x0.size, x0.size), matvec=precondition, dtype=np.float64)
+
         try:
             with np.errstate(all="ignore"):
                 u = newton_krylov(residual, start, f_tol=self.rtol, x_rtol=_BIG,
                                   maxiter=self.max_iterations, method="lgmres",
-                                  line_search="armijo")
-        except (NoConvergence, Unevaluable, ValueError, np.linalg.LinAlgError):
+                                  line_search="armijo", callback=newton, inner_M=M)
+        except (NoConvergence, Unevaluable, ArithmeticError, ValueError,
+                np.linalg.LinAlgError) as exc:
+            # every way the solve can fail (OverflowError in the line search, say) is a
+            # failed try: the base restores the state and retries with a smaller dt
+            if not isinstance(exc, (NoConvergence, Unevaluable)):
+                self._solver_error = f"{type(exc).__name__}: {exc}"
             return False
         finally:
             self.stats["phase_seconds"]["solver"] += time.perf_counter() - s0 - spent[0]
@@ -206,9 +243,61 @@ class BackwardEuler(ImplicitIntegrator):
                 return False
         return True
 
+    def _preconditioner(self, state, derivs, pairs, bdt):
+        """A solve with ``I - bdt J`` over the serialized unknowns (sparse LU), ``J`` the
+        sum of the packages' ``implicit_jacobian`` blocks (the identity for the fields no
+        package offers one for), or None when none is offered. The unknowns and the
+        residual share the scaling w of one field, which a block within it leaves as is."""
+        from scipy import sparse
+        from scipy.sparse.linalg import splu
+
+        blocks = {}
+        for p in self._packages:
+            jac = p.implicit_jacobian(self.db, state, derivs)
+            for key, Jk in (jac or {}).items():
+                blocks[key] = Jk if key not in blocks else blocks[key] + Jk
+        if not blocks:
+            return None
+        parts = []
+        for key, pol in pairs:
+            n = pol.serial_size(key, state)
+            Jk = blocks.get(key)
+            eye = sparse.identity(n, format="csc")
+            parts.append(eye if Jk is None or Jk.shape != (n, n) else eye - bdt * Jk)
+        A = sparse.block_diag(parts, format="csc")
+        try:
+            return splu(A).solve
+        except RuntimeError:         # singular: no preconditioner for this solve
+            return None
+
+    def _residual_report(self):
+        """Where the last residual of a failed solve was largest: its size (in units of
+        the field's scale, the convergence measure), field, node list and node."""
+        last = getattr(self, "_last_residual", None)
+        if last is None:
+            return ""
+        g, pairs, state = last
+        if g.size == 0:
+            return ""
+        k = int(np.argmax(np.abs(g)))
+        k0 = 0
+        for key, p in pairs:
+            n = p.serial_size(key, state)
+            if k < k0 + n:
+                f = state[key]
+                per_node = max(1, n // max(1, f.node_list.n_internal))
+                return (f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's "
+                        f"scale (rtol={self.rtol!r}), is in {key!r} at node {(k - k0) // per_node}")
+            k0 += n
+        return ""
+
     def _failure_reason(self):
         solve = (f"the nonlinear solve did not reach rtol={self.rtol!r}, atol={self.atol!r} "
                  f"within {self.max_iterations} iterations")
+        err = getattr(self, "_solver_error", None)
+        if err:
+            solve += f" (the solver raised {err})"
+        solve += self._residual_report()
         if self._failure_cause is None:
             return solve
         # a candidate the solve tried was not finite: name the field that was

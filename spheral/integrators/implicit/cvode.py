@@ -71,6 +71,12 @@ class CVODEIntegrator(ImplicitIntegrator):
     max_allowed_dt_multiplier : float, optional
         As for :class:`ImplicitIntegrator`.
 
+    Notes on the counters: ``stats["solver_rhs_evaluations"]`` counts every call CVODE
+    makes of the right-hand side, ``stats["solver_steps"]`` its internal steps, counted
+    as the calls at a time later than any before in the step (scikit-sundae does not
+    report CVODE's own step count; an internal step whose error test fails and is
+    retried shorter is not counted again).
+
     Raises
     ------
     ValidationError
@@ -169,7 +175,14 @@ class CVODEIntegrator(ImplicitIntegrator):
         spent = [0.0]
         atol = self.rtol * self._weights(state, pairs, x0, dt * f0)
 
+        stats = self.stats
+        front = [t]            # the latest time CVODE evaluated: a new one is a new step
+
         def rhs(tt, y, yp):
+            stats["solver_rhs_evaluations"] += 1
+            if tt > front[0]:
+                front[0] = tt
+                stats["solver_steps"] += 1
             if tt == t and np.array_equal(y, x0):   # CVODE starts where f is known
                 yp[:] = f0
                 return

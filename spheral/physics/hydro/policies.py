@@ -314,9 +314,12 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     Spheral: the local split is not Galilean invariant (heat moves across the pair in
     proportion to the velocity), so it is kept to those unmatched pairs.
 
-    A registered ``"delta specific thermal energy conduction"`` (the hydro package's
-    artificial conductivity, a pairwise exchange that conserves thermal energy by itself)
-    is added to the rate of each node.
+    Every other registered energy rate of a node list, ``"delta specific thermal energy
+    ...|<node list>"`` (the hydro package's artificial conductivity, a
+    :class:`~spheral.physics.HeatConduction` package's rate: pairwise exchanges that
+    conserve thermal energy by themselves), is added to the rate of each node.
+
+    Implicit integrators replace this policy by :meth:`implicit_form` for their steps.
 
     ``update_as_increment`` (predictor stages) falls back to the plain increment
     :math:`\varepsilon \mathrel{+}= \Delta t\,\dot\varepsilon^0` (plus the conduction
@@ -406,10 +409,8 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
                 np.ascontiguousarray(a), np.ascontiguousarray(r0), pairs.values, pairs.local,
                 0.5 * multiplier, out)
-        cond_keys = [HFN.delta_specific_thermal_energy_conduction + KEY_SEPARATOR + n
-                     for n in names]
-        conduction = [derivs[k] if k in derivs else None for k in cond_keys]
-        if len(eps_fields) == 1 and conduction[0] is None:
+        conduction = [self._other_rates(derivs, n) for n in names]
+        if len(eps_fields) == 1 and not conduction[0]:
             # one list: the pair pass applies the increment too (check, then write)
             f = eps_fields[0]
             if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier,
@@ -419,8 +420,8 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         _sph.compatible_energy(*args, zero=True, **_threads._at_most_now(pairs.schedule), **u)
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
-        for r, c in zip(rates, conduction):
-            if c is not None:
+        for r, others in zip(rates, conduction):
+            for c in others:
                 r += c.values
         # every list is checked before any is written: the policy is atomic
         for f, r in zip(eps_fields, rates):
@@ -429,6 +430,25 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         for f, r in zip(eps_fields, rates):
             if _ops.increment(f.values, r, multiplier) >= 0:
                 self._raise_nonfinite(state, f, r, multiplier)
+
+    @staticmethod
+    def _other_rates(derivs, name):
+        """The energy rates on node list ``name`` besides the hydro's (its artificial
+        conductivity, a heat-conduction package's): every ``"delta specific thermal
+        energy ...|name"``, which the update adds to the compatible rate."""
+        main = INCREMENT_PREFIX + HFN.specific_thermal_energy + KEY_SEPARATOR + name
+        suffix = KEY_SEPARATOR + name
+        return [derivs[k] for k in derivs.keys_with_prefix(INCREMENT_PREFIX + HFN.specific_thermal_energy)
+                if k != main and k.endswith(suffix)]
+
+    def implicit_form(self, key, state):
+        """The policies implicit integrators use instead (``ImplicitIntegrator``): a plain
+        increment of each node list's specific thermal energy by the sum of its rates, an
+        independent unknown of the implicit solve. The compatible split is an update
+        between explicit stages; an implicit solve's candidates must not each increment
+        the energy, which a dependent policy would do."""
+        return [(state.key(f), IncrementState(wildcard_derivs=True))
+                for f in state.fields(HFN.specific_thermal_energy)]
 
     def _rate_buffer(self, n):
         # the per-node energy rate the pair pass sums into, kept between updates (the pass

@@ -358,9 +358,8 @@ class SPH(Physics):
                 IncrementState(depends_on=(HFN.specific_thermal_energy,)),
                 IncrementState(depends_on=(HFN.position, HFN.specific_thermal_energy),
                                wildcard_derivs=True),
-                # with conductivity the increment sums both energy rates
-                None if self.compatible_energy
-                else IncrementState(wildcard_derivs=self.conductivity > 0.0))
+                # the increment sums every energy rate (conductivity, heat conduction)
+                None if self.compatible_energy else IncrementState(wildcard_derivs=True))
             cached = self._policy_cache[nl.name] = (key, nl, policies)
         return cached[2]
 
