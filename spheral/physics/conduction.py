@@ -158,7 +158,7 @@ class HeatConduction(Physics):
         for nl in db.fluid_node_lists:
             derivs.enroll(self._rate(nl))
 
-    def initialize_problem_startup_dependencies(self, db, state, derivs):
+    def _check_policies(self, state):
         # a hydro package enrolled after this one would leave two energy policies
         for name in self._own_policy:
             if state.policy(HFN.specific_thermal_energy + KEY_SEPARATOR + "*") is not None:
@@ -175,6 +175,8 @@ class HeatConduction(Physics):
         return k * np.power(np.maximum(T, 0.0) / self.temperature_scale, self.exponent)
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
+        if self._own_policy:
+            self._check_policies(state)
         cm = db.connectivity_map
         if cm is None:
             raise PhysicsError("HeatConduction needs db.connectivity_map; build it with "

@@ -6,12 +6,13 @@ from ..errors import SceneError, SpheralError
 
 __all__ = ["as_bool", "make_kernel", "make_viscosity", "make_integrator", "reflecting", "periodic",
            "start_up", "grid_norms", "lattice_sectors", "radial_bins", "KERNELS", "VISCOSITIES",
-           "EXPLICIT_INTEGRATORS"]
+           "EXPLICIT_INTEGRATORS", "INTEGRATORS"]
 
 KERNELS = ("CubicSpline", "NBSpline4", "NBSpline5", "WendlandC2", "WendlandC4", "WendlandC6")
 VISCOSITIES = ("LimitedMonaghanGingold", "MonaghanGingold", "none")
 EXPLICIT_INTEGRATORS = ("ForwardEuler", "SynchronousRK2", "CheapSynchronousRK2",
                         "PredictorCorrector", "Verlet", "SynchronousRK4")
+INTEGRATORS = EXPLICIT_INTEGRATORS + ("BackwardEuler", "CVODEIntegrator")
 
 
 def as_bool(value):

@@ -23,11 +23,9 @@ import numpy as np
 
 from ..analytic.diffusion import GaussianDiffusion
 from .base import Option, Problem, Scene, norms
-from ._hydro_common import EXPLICIT_INTEGRATORS, KERNELS, make_integrator, make_kernel, reflecting
+from ._hydro_common import INTEGRATORS, KERNELS, make_integrator, make_kernel, reflecting
 
 __all__ = ["Conduction"]
-
-INTEGRATORS = EXPLICIT_INTEGRATORS + ("BackwardEuler", "CVODEIntegrator")
 _WIDTH = 0.05
 
 

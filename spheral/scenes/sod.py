@@ -10,7 +10,7 @@ import numpy as np
 
 from ..analytic.riemann import ExactRiemann
 from .base import Option, Problem, Scene, norms
-from ._hydro_common import as_bool, EXPLICIT_INTEGRATORS, KERNELS, make_integrator, make_kernel, reflecting, start_up
+from ._hydro_common import as_bool, INTEGRATORS, KERNELS, make_integrator, make_kernel, reflecting, start_up
 
 __all__ = ["Sod"]
 
@@ -26,7 +26,8 @@ class Sod(Scene):
         Option("kernel", "WendlandC4", str, "interpolation kernel", KERNELS),
         Option("n_per_h", None, float, "nodes per smoothing length (default: 4.01 Wendland, 1.51 B-spline)",
                low=0.0, strict_low=True),
-        Option("integrator", "SynchronousRK2", str, "time integrator", EXPLICIT_INTEGRATORS),
+        Option("integrator", "SynchronousRK2", str, "time integrator (the implicit ones "
+               "too: they work, and do not pay on a shock tube)", INTEGRATORS),
         Option("cfl", 0.25, float, "Courant factor", low=0.0, strict_low=True),
         Option("goal_time", 0.2, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),

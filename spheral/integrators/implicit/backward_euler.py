@@ -140,8 +140,10 @@ class BackwardEuler(ImplicitIntegrator):
         else:  # nothing implicit: the derivatives at the end state close the step
             self.compute_derivatives(t1, dt, state, derivs)
 
-        # advance the beginning state with the solved derivatives
+        # advance the beginning state with the solved derivatives, through the step's own
+        # policies (the compatible energy, where the solve used its implicit form)
         self.restore_state(state, state0)
+        self._explicit_policies(state)
         self.update_state(state, derivs, beta * dt, t, dt)
         if beta < 1.0:
             self.update_state(state, derivs0, (1.0 - beta) * dt, t, dt)

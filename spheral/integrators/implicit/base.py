@@ -161,21 +161,39 @@ class ImplicitIntegrator(Integrator):
 
     step.__doc__ = Integrator.step.__doc__
 
-    @staticmethod
-    def _implicit_policies(state):
-        """Replace the policies that offer an ``implicit_form`` by it (for this step's
-        State, which the next step builds anew)."""
+    def _implicit_policies(self, state):
+        """Replace the policies that offer an ``implicit_form`` by it for the solve (this
+        step's State; the next step builds its own). :meth:`_explicit_policies` puts them
+        back for the update that closes the step."""
+        swapped = []
         for key, policy in list(state.update_order()):
             form = getattr(policy, "implicit_form", None)
             if form is not None:
                 state.remove_policy(key)
-                for k, p in form(key, state):
+                new = list(form(key, state))
+                for k, p in new:
                     state.add_policy(k, p)
+                swapped.append((key, policy, [k for k, _ in new]))
+        self._swapped = (state, swapped)
+
+    def _explicit_policies(self, state):
+        """Undo :meth:`_implicit_policies`: the step's closing update through the policies
+        (BackwardEuler's) then takes the compatible energy, which conserves the total
+        energy of the solved velocities exactly."""
+        swapped = getattr(self, "_swapped", None)
+        self._swapped = None
+        if swapped is None or swapped[0] is not state:
+            return                          # another step's State: nothing swapped here
+        for key, policy, new in swapped[1]:
+            for k in new:
+                state.remove_policy(k)
+            state.add_policy(key, policy)
 
     def _step(self, max_time, state, derivs):
         """An explicit SynchronousRK2 step in the start-up cycles and below multiplier 1,
         else the concrete implicit step (:meth:`_implicit_step`)."""
         self._explicit_now = False
+        self._explicit_policies(state)      # a failed implicit try leaves its swap
         if (self._current_cycle < self.explicit_startup_cycles
                 or (self.explicit_fallback and self._dt_multiplier < 1.0)):
             self._explicit_now = True

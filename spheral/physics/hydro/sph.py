@@ -111,6 +111,10 @@ class SPH(Physics):
         ``"delta specific thermal energy conduction"``, a pairwise exchange of thermal
         energy that conserves the total, and the energy update adds it (see Notes).
 
+    implicit_cfl : float, optional
+        Courant factor of the implicit vote (:meth:`dt_implicit`, default 1): an implicit
+        step of the hydro stays within ``implicit_cfl / cfl`` times the explicit vote.
+
     Raises
     ------
     ValidationError
@@ -162,7 +166,7 @@ class SPH(Physics):
     def __init__(self, db, kernel, Q=None, cfl=0.25, compatible_energy=True, gradh=True,
                  xsph=False, density_update="rigorous_sum", h_update="ideal",
                  epsilon_tensile=0.0, n_tensile=4.0, correct_velocity_gradient=True,
-                 conductivity=0.0, energy_weighting="monotone"):
+                 conductivity=0.0, energy_weighting="monotone", implicit_cfl=1.0):
         super().__init__()
         for attr in ("kind", "norm", "kernel_extent", "dim"):
             if not hasattr(kernel, attr):
@@ -198,6 +202,7 @@ class SPH(Physics):
         if getattr(Q, "kernel", None) is None:
             Q.kernel = kernel  # for the viscosity's start-up velocity gradient
         self.cfl = _check_number("cfl", cfl, 0.0, lo_open=True)
+        self.implicit_cfl = _check_number("implicit_cfl", implicit_cfl, 0.0, lo_open=True)
         self.compatible_energy = bool(compatible_energy)
         if energy_weighting not in ENERGY_WEIGHTINGS:
             raise ValidationError(f"SPH: parameter 'energy_weighting' must be one of "
@@ -741,6 +746,12 @@ class SPH(Physics):
         return b
 
     # -- time step ---------------------------------------------------------------------------------
+    def dt_implicit(self, db, state, derivs, t):
+        """The explicit vote with the Courant factor ``implicit_cfl``: implicit steps of the
+        hydro stay bounded through shocks."""
+        dt, why = self.dt(db, state, derivs, t)
+        return dt * self.implicit_cfl / self.cfl, f"implicit Courant {self.implicit_cfl:g}: {why}"
+
     def save_cache(self):
         """The dt votes of the last derivative evaluation (what :meth:`dt` reads)."""
         return self._votes
