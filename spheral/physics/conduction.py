@@ -174,27 +174,34 @@ class HeatConduction(Physics):
             return np.full_like(T, k)
         return k * np.power(np.maximum(T, 0.0) / self.temperature_scale, self.exponent)
 
-    def evaluate_derivatives(self, t, dt, db, state, derivs):
-        if self._own_policy:
-            self._check_policies(state)
+    def _flat(self, db, state):
+        """The flat arrays of the pair pass over the fluid nodes (internal and ghost):
+        ``(layout, x, H, m, rho, eps, T, energy keys)``."""
         cm = db.connectivity_map
         if cm is None:
             raise PhysicsError("HeatConduction needs db.connectivity_map; build it with "
                                "db.update_connectivity_map() (integrators do this)")
         lay = layout_of(db, cm)
-        pi, pj = lay.pairs()
         n, D = lay.n_total, db.dim
         x = np.ascontiguousarray(lay.gather(HFN.position))
         H = np.ascontiguousarray(lay.gather(HFN.H)).reshape(n, D * D)
         m = np.ascontiguousarray(lay.gather(HFN.mass))
         rho = np.ascontiguousarray(lay.gather(HFN.mass_density))
-        eps = lay.gather_fields([state[HFN.specific_thermal_energy + KEY_SEPARATOR + nl.name]
-                                 for nl in lay.lists])
-        T = eps / self.specific_heat
+        keys = [HFN.specific_thermal_energy + KEY_SEPARATOR + nl.name for nl in lay.lists]
+        eps = lay.gather_fields([state[k] for k in keys])
+        T = np.ascontiguousarray(eps / self.specific_heat)
+        return lay, x, H, m, rho, eps, T, keys
+
+    def evaluate_derivatives(self, t, dt, db, state, derivs):
+        if self._own_policy:
+            self._check_policies(state)
+        lay, x, H, m, rho, eps, T, _ = self._flat(db, state)
+        pi, pj = lay.pairs()
+        n, D = lay.n_total, db.dim
         kappa = self._kappa(T)
         out = np.empty(n)
         _sph.heat_conduction(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, rho,
-                             kappa, np.ascontiguousarray(T), out, **lay.schedule())
+                             kappa, T, out, **lay.schedule())
         rates = [derivs[DELTA_EPS_HEAT_CONDUCTION + KEY_SEPARATOR + nl.name] for nl in lay.lists]
         lay.scatter(out, rates, internal_only=True)
         # what the implicit vote needs, over the internal nodes
@@ -213,18 +220,11 @@ class HeatConduction(Physics):
 
         from .hydro._image_pairs import ghost_sets
 
-        cm = db.connectivity_map
-        if cm is None:
+        if db.connectivity_map is None:
             return None
-        lay = layout_of(db, cm)
+        lay, x, H, m, rho, _, T, keys = self._flat(db, state)
         pi, pj = lay.pairs()
         n, D = lay.n_total, db.dim
-        x = np.ascontiguousarray(lay.gather(HFN.position))
-        H = np.ascontiguousarray(lay.gather(HFN.H)).reshape(n, D * D)
-        m = np.ascontiguousarray(lay.gather(HFN.mass))
-        rho = np.ascontiguousarray(lay.gather(HFN.mass_density))
-        keys = [HFN.specific_thermal_energy + KEY_SEPARATOR + nl.name for nl in lay.lists]
-        T = lay.gather_fields([state[k] for k in keys]) / self.specific_heat
         q = np.empty(pi.shape[0])
         _sph.heat_conduction_pairs(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, rho,
                                    self._kappa(T), q)
