@@ -22,6 +22,9 @@ def run(name, accel, tau, dt, t_end, **options):
     nl.velocity.values[...] = [[2.0, 1.0], [1.5, 3.0], [4.0, 2.5]]
     x0, v0 = nl.position.values.copy(), nl.velocity.values.copy()
     cls = spheral.plugins.load("spheral.integrators", name)
+    if getattr(cls, "implicit", False):
+        # the method itself: no explicit start-up cycles (implicit integrators take four)
+        options.setdefault("explicit_startup_cycles", 0)
     integ = cls(DataBase([nl]), [Mover(accel), VelocityDamping(tau)], dt_min=dt, dt_max=dt,
                 **options)
     while integ.current_time < t_end * (1 - 1e-12):
