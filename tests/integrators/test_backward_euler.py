@@ -101,7 +101,8 @@ def test_nonlinear_step_solves_the_backward_euler_equation():
     pkg = Quadratic(nl, k=50.0, vote=0.2)
     pkg.y.values[:] = [1.0, 3.0]
     y0 = pkg.y.values.copy()
-    integ = BackwardEuler(db, [pkg], **PURE)
+    # a strongly nonlinear step from a poor start: more Newton iterations than the default
+    integ = BackwardEuler(db, [pkg], max_iterations=50, **PURE)
     integ.step(10.0)
     a = 50.0 * 0.2  # y = y0 - a y^2  ->  y = (-1 + sqrt(1 + 4 a y0)) / (2 a)
     np.testing.assert_allclose(pkg.y.values, (-1.0 + np.sqrt(1.0 + 4.0 * a * y0)) / (2.0 * a),

@@ -50,8 +50,9 @@ class BackwardEuler(ImplicitIntegrator):
         at the beginning of the step (of its explicit increment if the field is all zero);
         ``rtol > 0``. Defaults 1e-10 and 0.
     max_iterations : int, optional
-        Newton iterations per solve (default 50); more is a failed solve, retried with a
-        smaller dt.
+        Newton iterations per solve (default 10, as Spheral's BackwardEuler before it
+        took KINSOL); more is a failed solve, retried with a smaller dt: on the Sod tube
+        (100 nodes) 10 against 50 takes the evaluations from 82k to 15k.
     predictor : {"crank-nicolson", "forward-euler", "none"}, optional
         Initial guess: Spheral's forward-Euler-then-Crank-Nicolson estimate (default), the
         forward-Euler estimate, or the beginning state.
@@ -86,7 +87,7 @@ class BackwardEuler(ImplicitIntegrator):
     derivative_evaluations_per_step = None
 
     def __init__(self, db, packages=(), *, beta=1.0, rtol=1e-10, atol=0.0,
-                 max_iterations=50, predictor="crank-nicolson", preconditioner="jacobian",
+                 max_iterations=10, predictor="crank-nicolson", preconditioner="jacobian",
                  **kwargs):
         super().__init__(db, packages, rtol=rtol, atol=atol, **kwargs)
         owner = type(self).__name__
