@@ -147,3 +147,31 @@ def test_gaussian_diffusion_keeps_its_heat():
     for t in (0.0, 0.1, 1.0):
         heat = np.trapezoid(g.sample(x, t)["eps"] - 1.0, x)
         assert heat == pytest.approx(2.0 * np.sqrt(2 * np.pi) * 0.05, rel=1e-9)
+
+
+def test_a_solve_that_cannot_converge_names_the_package_and_the_residual():
+    """One Newton iteration without preconditioner on a long conduction step: ten tries,
+    each from the restored beginning with half the multiplier, then an error that names
+    the field, the node and HeatConduction's own residual."""
+    problem = Conduction(n=100).build()
+    cond = problem.integrator.packages[0]
+    integ = sph.integrators.BackwardEuler(problem.db, [cond], max_iterations=1,
+                                          preconditioner="none", predictor="none",
+                                          explicit_startup_cycles=0, explicit_fallback=False,
+                                          dt_min=0.05, clamp_dt_min=True)
+    e0 = problem.db.node_lists[0].specific_thermal_energy[:].copy()
+    with pytest.raises(sph.StepFailedError) as err:
+        integ.step(0.1)
+    msg = str(err.value)
+    assert "'specific thermal energy|gas'" in msg and "'HeatConduction'" in msg
+    assert integ.stats["rejected_steps"] == 10
+    assert np.array_equal(problem.db.node_lists[0].specific_thermal_energy[:], e0)
+
+
+def test_conduction_scene_in_2d():
+    """The 2D pulse (n = 40 per axis) against its image-summed Gaussian with BackwardEuler
+    at the scene's accuracy: energy exact, L1 of the energy 3.2e-4 (SynchronousRK2:
+    2.7e-4)."""
+    out = conduction("BackwardEuler", dim=2, n=40)
+    assert abs(out["drift"]) < 1e-13
+    assert out["L1"] < 5e-4

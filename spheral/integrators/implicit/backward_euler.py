@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 
-from ...errors import NonFiniteError, ValidationError
+from ...errors import NonFiniteError, SpheralError, ValidationError
 from .._params import Integer, Real, check
 from .base import ImplicitIntegrator, Unevaluable
 
@@ -208,6 +208,7 @@ class BackwardEuler(ImplicitIntegrator):
         stats = self.stats
         self._solver_error = None
         self._last_residual = None
+        self._package_residuals = None
 
         def newton(x, f):
             stats["newton_iterations"] += 1
@@ -235,6 +236,7 @@ class BackwardEuler(ImplicitIntegrator):
             # failed try: the base restores the state and retries with a smaller dt
             if not isinstance(exc, (NoConvergence, Unevaluable)):
                 self._solver_error = f"{type(exc).__name__}: {exc}"
+            self._package_residuals = self._package_report(state)
             return False
         finally:
             self.stats["phase_seconds"]["solver"] += time.perf_counter() - s0 - spent[0]
@@ -284,15 +286,35 @@ class BackwardEuler(ImplicitIntegrator):
             return ""
         k = int(np.argmax(np.abs(g)))
         k0 = 0
+        out = ""
         for key, p in pairs:
             n = p.serial_size(key, state)
             if k < k0 + n:
                 f = state[key]
                 per_node = max(1, n // max(1, f.node_list.n_internal))
-                return (f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's "
-                        f"scale (rtol={self.rtol!r}), is in {key!r} at node {(k - k0) // per_node}")
+                out = (f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's "
+                       f"scale (rtol={self.rtol!r}), is in {key!r} at node {(k - k0) // per_node}")
+                break
             k0 += n
-        return ""
+        return out + (getattr(self, "_package_residuals", None) or "")
+
+    def _package_report(self, state):
+        """The packages' own measure of the last iterate against the beginning of the step
+        (``Physics.max_residual``), the largest: taken when a solve fails, while the state
+        is at that iterate."""
+        worst = None
+        for pkg in self._packages:
+            try:
+                r = pkg.max_residual(self.db, state, self._state0, self.rtol)
+            except SpheralError:        # a package without implicit support (PhysicsError)
+                continue
+            r, why = r if isinstance(r, tuple) else (r, "")
+            if worst is None or float(r) > worst[0]:
+                worst = (float(r), pkg.label(), why)
+        if worst is None:
+            return ""
+        return f"; largest package residual {worst[0]:.3g} from {worst[1]!r} ({worst[2]})"
+        return out
 
     def _failure_reason(self):
         solve = (f"the nonlinear solve did not reach rtol={self.rtol!r}, atol={self.atol!r} "
