@@ -23,6 +23,7 @@ from ...state.policies import (
     OP_EOS_PRESSURE,
     OP_EOS_SOUND_SPEED,
     FieldUpdatePolicy,
+    IncrementBoundedState,
     IncrementState,
     UpdatePolicyBase,
     register_compiled_op,
@@ -252,6 +253,17 @@ def _flat(fields, what):
     if len(fields) == 1:
         return fields[0].all_values
     return np.concatenate([f.all_values for f in fields])
+
+
+class SummedDensityPolicy(IncrementBoundedState):
+    """The density policy of ``density_update="rigorous_sum"``: the continuity equation's
+    increment within a stage (as :class:`~spheral.IncrementBoundedState`), while the hydro
+    package sums the density from the positions before every evaluation. Implicit
+    integrators leave it out of their unknowns (:meth:`implicit_form`): each candidate's
+    density is the sum at its positions, which an unknown density would contradict."""
+
+    def implicit_form(self, key, state):
+        return []
 
 
 class SpecificThermalEnergyPolicy(UpdatePolicyBase):

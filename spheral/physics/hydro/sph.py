@@ -46,7 +46,7 @@ from . import _passes
 from ._image_pairs import image_pairs
 from ._layout import layout_of
 from .policies import (ENERGY_WEIGHTINGS, PairAccelerations, PressurePolicy, SoundSpeedPolicy,
-                       SpecificThermalEnergyPolicy)
+                       SpecificThermalEnergyPolicy, SummedDensityPolicy)
 
 __all__ = ["SPH", "DENSITY_UPDATES"]
 
@@ -357,7 +357,8 @@ class SPH(Physics):
             if self.density_update == "sum":
                 rho_policy = ReplaceBoundedState(nl.rho_min, nl.rho_max)
             else:
-                rho_policy = IncrementBoundedState(nl.rho_min, nl.rho_max)
+                rho_policy = (SummedDensityPolicy if self.density_update == "rigorous_sum"
+                              else IncrementBoundedState)(nl.rho_min, nl.rho_max)
             policies = (
                 rho_policy,
                 IncrementState(depends_on=(HFN.specific_thermal_energy,)),
