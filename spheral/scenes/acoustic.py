@@ -28,7 +28,7 @@ import numpy as np
 
 from ..analytic.acoustic import AcousticWave
 from .base import Option, Problem, Scene, norms
-from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, make_integrator,
+from ._hydro_common import (INTEGRATORS, KERNELS, VISCOSITIES, as_bool, make_integrator,
                             make_kernel, make_viscosity, periodic, start_up)
 
 __all__ = ["Acoustic", "wave_positions"]
@@ -75,7 +75,7 @@ class Acoustic(Scene):
         Option("cs", 1.0, float, "sound speed", low=0.0, strict_low=True),
         Option("kernel", "NBSpline5", str, "interpolation kernel", KERNELS),
         Option("n_per_h", 2.0, float, "nodes per smoothing length", low=0.0, strict_low=True),
-        Option("integrator", "Verlet", str, "time integrator", EXPLICIT_INTEGRATORS),
+        Option("integrator", "Verlet", str, "time integrator", INTEGRATORS),
         Option("cfl", 0.35, float, "Courant factor", low=0.0, strict_low=True),
         Option("goal_time", 1.0, float, "end time (one period for cs = 1)", low=0.0,
                strict_low=True),

@@ -33,7 +33,7 @@ time per resolution.
 import numpy as np
 
 from .base import Option, Problem, Scene, norms
-from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
+from ._hydro_common import (INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
                             lattice_sectors, make_integrator, make_kernel, make_viscosity,
                             radial_bins, reflecting, start_up)
 
@@ -122,7 +122,7 @@ class Noh(Scene):
         Option("gamma", 5.0 / 3.0, float, "ratio of specific heats", low=1.0, strict_low=True),
         Option("kernel", "NBSpline5", str, "interpolation kernel", KERNELS),
         Option("n_per_h", 1.35, float, "nodes per smoothing length", low=0.0, strict_low=True),
-        Option("integrator", "CheapSynchronousRK2", str, "time integrator", EXPLICIT_INTEGRATORS),
+        Option("integrator", "CheapSynchronousRK2", str, "time integrator", INTEGRATORS),
         Option("cfl", 0.5, float, "Courant factor", low=0.0, strict_low=True),
         Option("viscosity", "LimitedMonaghanGingold", str, "artificial viscosity", VISCOSITIES),
         Option("Cl", None, float, "linear viscosity coefficient (default: kernel extent, 3 for NBSpline5)",

@@ -72,7 +72,7 @@ import numpy as np
 
 from ..analytic.sedov import Sedov as SedovSolution
 from .base import Option, Problem, Scene, norms
-from ._hydro_common import (EXPLICIT_INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
+from ._hydro_common import (INTEGRATORS, KERNELS, VISCOSITIES, as_bool, grid_norms,
                             lattice_sectors, make_integrator, make_kernel, make_viscosity,
                             radial_bins, reflecting, start_up)
 
@@ -197,7 +197,7 @@ class Sedov(Scene):
         Option("n_per_h", None, float, "nodes per smoothing length (default 1.51 planar, 1 otherwise "
                "with the default kernel; 1.51 for another B-spline, 4.01 for a Wendland kernel)",
                low=0.0, strict_low=True),
-        Option("integrator", "CheapSynchronousRK2", str, "time integrator", EXPLICIT_INTEGRATORS),
+        Option("integrator", "CheapSynchronousRK2", str, "time integrator", INTEGRATORS),
         Option("cfl", None, float, "Courant factor (default 0.5 planar, 0.25 otherwise)", low=0.0,
                strict_low=True),
         Option("viscosity", "LimitedMonaghanGingold", str, "artificial viscosity", VISCOSITIES),
