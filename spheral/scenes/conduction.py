@@ -106,5 +106,6 @@ class Conduction(Scene):
         return Problem(db=db, integrator=integ, goal_time=p["goal_time"], errors=errors,
                        profiles=profiles,
                        info={"n": n, "dim": dim, "n_nodes": int(x.shape[0]),
+                             "xlabel": "distance from the centre",
                              "conductivity": kappa,
                              "explicit_dt": 0.25 * (p["n_per_h"] * dx) ** 2 / kappa})
