@@ -338,6 +338,14 @@ class PureReplaceState(FieldUpdatePolicy):
     def replacement_key(self, key):
         return REPLACE_PREFIX + key
 
+    def implicit_form(self, key, state):
+        """No policy during an implicit solve (``ImplicitIntegrator``): the field is held
+        at its value of the beginning of the step. A replacement takes its value from the
+        last derivative evaluation, which inside a solve is the previous candidate's, so
+        the residual would depend on the order the solver tried its candidates; the
+        update that closes the step replaces the field from the solution's derivatives."""
+        return []
+
     def _replacement(self, key, field, derivs):
         rkey = self.replacement_key(key)
         if rkey not in derivs:

@@ -176,18 +176,26 @@ class ImplicitIntegrator(Integrator):
                 swapped.append((key, policy, [k for k, _ in new]))
         self._swapped = (state, swapped)
 
-    def _explicit_policies(self, state):
+    def _explicit_policies(self, state, held_only=False):
         """Undo :meth:`_implicit_policies`: the step's closing update through the policies
         (BackwardEuler's) then takes the compatible energy, which conserves the total
-        energy of the solved velocities exactly."""
+        energy of the solved velocities exactly, and the replacements (an ideal H) held
+        during the solve. With ``held_only`` only those held policies come back (CVODE,
+        whose solution already holds the unknowns)."""
         swapped = getattr(self, "_swapped", None)
-        self._swapped = None
         if swapped is None or swapped[0] is not state:
+            self._swapped = None
             return                          # another step's State: nothing swapped here
-        for key, policy, new in swapped[1]:
+        keep = []
+        for entry in swapped[1]:
+            key, policy, new = entry
+            if held_only and new:
+                keep.append(entry)
+                continue
             for k in new:
                 state.remove_policy(k)
             state.add_policy(key, policy)
+        self._swapped = (state, keep) if keep else None
 
     def _step(self, max_time, state, derivs):
         """An explicit SynchronousRK2 step in the start-up cycles and below multiplier 1,

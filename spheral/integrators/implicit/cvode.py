@@ -156,12 +156,15 @@ class CVODEIntegrator(ImplicitIntegrator):
             # a step of round-off length (the rest of an interval the previous step did
             # not quite reach) is below what CVODE resolves; dt f0 is exact to round-off
             self.deserialize_independent(state, x0 + (t1 - t) * f0, pairs)
+            self._explicit_policies(state, held_only=True)
             self.update_state(state, derivs, dt, t, dt, dependent_only=True)
         else:
             x1 = self._solve(CVODE, t, t1, dt, state, derivs, pairs, x0, f0)
             if x1 is None:
                 return False
             self.deserialize_independent(state, x1, pairs)
+            # the replacements held during the solve, from CVODE's last evaluation
+            self._explicit_policies(state, held_only=True)
             self.update_state(state, derivs, dt, t, dt, dependent_only=True)
         self.after_state_update(t1, dt, state, derivs)
         self.post_step_finalize(t1, dt, state, derivs)
