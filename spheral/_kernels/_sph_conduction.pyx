@@ -119,15 +119,17 @@ cdef struct _ConductionJob:
 cdef void _conduction_block(const void* job, Py_ssize_t k0, Py_ssize_t k1) noexcept nogil:
     # the conduction pairs of the job's dimension over pairs k0 .. k1 - 1
     cdef const _ConductionJob* J = <const _ConductionJob*> job
+    # mode 3 writes one value per pair: its output moves with the block
+    cdef double* out = J.out + (k0 if J.mode == 3 else 0)
     if J.dim == 1:
         _conduction_pairs(<_D1*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
-                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, out, J.ghost)
     elif J.dim == 2:
         _conduction_pairs(<_D2*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
-                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, out, J.ghost)
     else:
         _conduction_pairs(<_D3*> NULL, k1 - k0, J.pi + k0, J.pj + k0, J.kind, J.norm, J.alpha,
-                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, J.out, J.ghost)
+                          J.mode, J.x, J.H, J.m, J.rho, J.P, J.eps, out, J.ghost)
 
 
 def conduction(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind, double norm,

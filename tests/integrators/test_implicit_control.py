@@ -41,7 +41,8 @@ def test_the_first_cycles_are_explicit_rk2_steps_at_the_explicit_vote(name):
 
 def test_explicit_steps_below_multiplier_one_then_back_to_implicit():
     integ, pkg = _scene("BackwardEuler", explicit_startup_cycles=0)
-    integ._dt_multiplier = 0.25
+    integ._dt_multiplier = 0.5
+    integ._after_rejection(1)            # as after a failed try: 0.25, explicit next
     integ.step(10.0)
     assert (integ.num_explicit_steps, integ.num_implicit_steps) == (1, 0)
     assert integ.last_dt == pytest.approx(0.0025)
@@ -149,3 +150,53 @@ def test_every_failed_solve_restores_the_state_and_the_last_names_the_residual()
         assert np.array_equal(y, [1.0, 3.0])
     np.testing.assert_allclose([m for _, m in starts], 0.5 ** np.arange(10))
     assert np.array_equal(pkg.y.values, [1.0, 3.0]) and integ.dt_multiplier == 1.0
+
+
+def test_an_explicit_vote_below_dt_min_at_the_midpoint_is_only_a_check():
+    """The explicit start-up step's midpoint vote below dt_min does not turn the try into an
+    implicit step started from the midpoint: the step stays explicit, from its beginning."""
+    nl = sph.NodeList("line", n=3, dim=1)
+    pkg = Decay(nl, lam=1.0, vote=lambda t, s: 0.01 if t == 0.0 else 1e-4)
+    integ = BackwardEuler(sph.DataBase([nl]), [pkg], dt_min=1e-3, clamp_dt_min=True)
+    starts = []
+    original = integ._implicit_step
+
+    def watch(max_time, state, derivs):
+        starts.append(integ.current_time)
+        return original(max_time, state, derivs)
+
+    integ._implicit_step = watch
+    integ.step(10.0)
+    assert all(t == 0.0 for t in starts)
+    t = integ.current_time
+    np.testing.assert_allclose(pkg.y.values, np.exp(-t), rtol=1e-3)
+
+
+def test_the_multiplier_is_the_one_the_step_used():
+    """With no implicit vote and dt_max below the grown step, the multiplier stays at what
+    dt_max allows (it does not double forever), so a failed try halves the step it took."""
+    integ, pkg = _scene("BackwardEuler", dt_max=0.05, explicit_startup_cycles=0)
+    for _ in range(30):
+        integ.step(100.0)
+    assert integ.last_dt == 0.05
+    assert integ.dt_multiplier <= 2 * 0.05 / 0.01
+    integ._after_rejection(1)
+    assert integ.dt_multiplier * 0.01 <= 0.05
+
+
+def test_an_implicit_vote_below_the_explicit_one_keeps_the_steps_implicit():
+    """A cap under the explicit vote takes the multiplier below 1 without any failure: the
+    steps stay implicit and within the vote (no explicit fallback above it)."""
+    nl = sph.NodeList("line", n=2, dim=1)
+
+    class Votes(Decay):
+        def dt_implicit(self, db, state, derivs, t):
+            return (0.004, "implicit bound")
+
+    integ = BackwardEuler(sph.DataBase([nl]), [Votes(nl, lam=1.0, vote=0.01)])
+    dts = []
+    for _ in range(10):
+        integ.step(10.0)
+        dts.append(integ.last_dt)
+    assert max(dts) <= 0.004 * (1 + 1e-14)
+    assert integ.num_explicit_steps == 4 and integ.num_implicit_steps == 6

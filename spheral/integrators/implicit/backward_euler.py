@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 
-from ...errors import NonFiniteError, SpheralError, ValidationError
+from ...errors import NonFiniteError, PhysicsError, ValidationError
 from .._params import Integer, Real, check
 from .base import ImplicitIntegrator, Unevaluable
 
@@ -230,7 +230,7 @@ class BackwardEuler(ImplicitIntegrator):
                 u = newton_krylov(residual, start, f_tol=self.rtol, x_rtol=_BIG,
                                   maxiter=self.max_iterations, method="lgmres",
                                   line_search="armijo", callback=newton, inner_M=M)
-        except (NoConvergence, Unevaluable, ArithmeticError, ValueError,
+        except (NoConvergence, Unevaluable, OverflowError, FloatingPointError, ValueError,
                 np.linalg.LinAlgError) as exc:
             # every way the solve can fail (OverflowError in the line search, say) is a
             # failed try: the base restores the state and retries with a smaller dt
@@ -306,7 +306,7 @@ class BackwardEuler(ImplicitIntegrator):
         for pkg in self._packages:
             try:
                 r = pkg.max_residual(self.db, state, self._state0, self.rtol)
-            except SpheralError:        # a package without implicit support (PhysicsError)
+            except PhysicsError:        # a package without implicit support
                 continue
             r, why = r if isinstance(r, tuple) else (r, "")
             if worst is None or float(r) > worst[0]:

@@ -126,11 +126,15 @@ class ImplicitIntegrator(Integrator):
         self.num_implicit_steps = 0
         self.solver_iterations = 0
         self._explicit_now = False
+        self._fallback = False       # a failed try took the multiplier below 1
 
     # -- multiplier ----------------------------------------------------------------------
     def _after_rejection(self, attempt):
         self._dt_multiplier = min(self.max_allowed_dt_multiplier,
                                   _SHRINK[self.dt_law] * self._dt_multiplier)
+        # below 1 after a failure the next tries are explicit (a cap from the implicit
+        # votes below the explicit one is not a failure, and keeps the implicit steps)
+        self._fallback = self._dt_multiplier < 1.0
 
     def _after_success(self):
         m = self._dt_multiplier
@@ -139,7 +143,9 @@ class ImplicitIntegrator(Integrator):
             # by the law's own factor, not past it
             grow = self.multiplier_growth if self.dt_law == "grow" else 1.01
             self._dt_multiplier = max(m, min(1.0, m * grow))
+            self._fallback = self._dt_multiplier < 1.0
             return
+        self._fallback = False
         if self.dt_law == "grow":
             grow = self.multiplier_growth
         else:
@@ -203,7 +209,7 @@ class ImplicitIntegrator(Integrator):
         self._explicit_now = False
         self._explicit_policies(state)      # a failed implicit try leaves its swap
         if (self._current_cycle < self.explicit_startup_cycles
-                or (self.explicit_fallback and self._dt_multiplier < 1.0)):
+                or (self.explicit_fallback and self._fallback)):
             self._explicit_now = True
             try:
                 if SynchronousRK2._step(self, max_time, state, derivs):
@@ -240,22 +246,28 @@ class ImplicitIntegrator(Integrator):
             if 0.0 < ivote < dt_imp:
                 dt_imp, imp_limiter, imp_reason = ivote, p, iwhy
         self._where = None
+        m = self._dt_multiplier
+        if math.isfinite(dt_imp) and dt_exp * m > dt_imp:
+            # a true cap (explicit steps too), kept: the next growth starts from it
+            m = dt_imp / dt_exp
+            if not self._explicit_now:
+                self._dt_multiplier = m
+            limiter, reason = imp_limiter, f"implicit vote: {imp_reason}"
         if self._explicit_now:
-            m = min(self._dt_multiplier, 1.0)
-            if dt_exp * m < dt_min:
+            m = min(m, 1.0)
+            # at the beginning of the try only: the midpoint's dt check is a check
+            if dt_exp * m < dt_min and self._current_time == self._step_t0:
                 raise _ExplicitNotAdmissible()
-        else:
-            m = self._dt_multiplier
-            if math.isfinite(dt_imp) and dt_exp * m > dt_imp:
-                # a true cap, kept: the next growth starts from the capped step
-                m = self._dt_multiplier = dt_imp / dt_exp
-                limiter, reason = imp_limiter, f"implicit vote: {imp_reason}"
         saved = self._dt_multiplier
         self._dt_multiplier = m
         try:
             dt, _, _ = self._bound_dt(dt_exp, limiter, reason, dt_min, dt_max)
         finally:
             self._dt_multiplier = saved
+        if not self._explicit_now and dt < dt_exp * m and self._current_time == self._step_t0:
+            # dt_max, the growth limit or the end of the run cut the step: the multiplier
+            # is the one used, so that a failed try shrinks the step it took
+            self._dt_multiplier = min(self._dt_multiplier, dt / dt_exp)
         return dt
 
     # -- serialized independent state --------------------------------------------------

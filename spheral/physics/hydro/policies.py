@@ -416,7 +416,8 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
                 "changed between the derivative evaluation and this update")
         dim = v.shape[1]
         out = self._rate_buffer(n_total)      # zeroed by the pair pass (zero=True)
-        # the energies the split reads (a copy with several lists: the pass updates them)
+        # the energies the split reads (with one list the field's own storage, which the
+        # pass increments only after its pair sums)
         u = {"u": np.ascontiguousarray(_flat(eps_fields, "energy"))} if monotone else {}
         args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
                 np.ascontiguousarray(a), np.ascontiguousarray(r0), pairs.values, pairs.local,
