@@ -128,9 +128,10 @@ class Physics:
             "(it does not implement max_residual)"
         )
 
-    def implicit_jacobian(self, db, state, derivs):
+    def implicit_jacobian(self, db, state, derivs, boundaries=()):
         """This package's Jacobian, or an approximation of it, for preconditioning
-        implicit solves.
+        implicit solves (``boundaries``: the integrator's, in the order they made the
+        ghosts).
 
         Optional: ``{state key: scipy.sparse matrix}``, for a scalar field, the
         derivatives of this package's rate of the field's internal values by those values

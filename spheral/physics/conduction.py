@@ -212,10 +212,12 @@ class HeatConduction(Physics):
                 r_max = max(r_max, float(np.max(np.abs(out[st:st + ni]))))
         self._last = (e_max, r_max)
 
-    def implicit_jacobian(self, db, state, derivs):
+    def implicit_jacobian(self, db, state, derivs, boundaries=()):
         """``{"specific thermal energy|<list>": d(rate)/d(eps)}`` over the internal nodes
         (scipy.sparse CSR, the conductivities held fixed): one pair pass for the pairs'
-        coefficients; a ghost partner stands for the internal node it images."""
+        coefficients; a ghost partner stands for the internal node it images through
+        ``boundaries`` (the integrator's, which made the ghosts; this package's own when
+        none are given)."""
         from scipy import sparse
 
         from .hydro._image_pairs import ghost_sets
@@ -229,7 +231,7 @@ class HeatConduction(Physics):
         _sph.heat_conduction_pairs(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, rho,
                                    self._kappa(T), q)
         q /= self.specific_heat
-        internal, root, _ = ghost_sets(lay, self.boundaries)
+        internal, root, _ = ghost_sets(lay, tuple(boundaries) or self.boundaries)
         ri, rj = root[pi], root[pj]
         # rate_i = -sum_j m_j q_ij (T_i - T_j): d/dT_i = -m_j q, d/dT_j = +m_j q; the same
         # for node j with m_i when j is internal

@@ -175,3 +175,57 @@ def test_conduction_scene_in_2d():
     out = conduction("BackwardEuler", dim=2, n=40)
     assert abs(out["drift"]) < 1e-13
     assert out["L1"] < 5e-4
+
+
+@pytest.mark.parametrize("dim", [1, 2])
+@pytest.mark.parametrize("walls_elsewhere", [False, True])
+def test_the_jacobian_matches_finite_differences_of_the_rate(dim, walls_elsewhere):
+    """implicit_jacobian against central differences of the rate, with the reflecting
+    walls on the package or on another package (then through the integrator's boundary
+    set, which made the ghosts); corners included in 2D (measured 1e-10 relative)."""
+    problem = Conduction(n=16 if dim == 1 else 8, dim=dim).build()
+    db, cond = problem.db, problem.integrator.packages[0]
+    packages = [cond]
+    if walls_elsewhere:
+        class Holder(sph.Physics):
+            def label(self):
+                return "walls"
+
+            def register_state(self, db, state):
+                pass
+
+            def register_derivatives(self, db, derivs):
+                pass
+
+            def evaluate_derivatives(self, *args):
+                pass
+
+            def dt(self, *args):
+                return 0.0, "none"
+
+        holder = Holder()
+        for b in cond.boundaries:
+            holder.append_boundary(b)
+        cond.clear_boundaries()
+        packages.append(holder)
+    integ = sph.integrators.BackwardEuler(db, packages)
+    state, derivs = integ._begin_step()
+    key, rkey = "specific thermal energy|gas", "delta specific thermal energy heat conduction|gas"
+    ni = db.fluid_node_lists[0].n_internal
+
+    def rate(e):
+        state[key].values[:ni] = e
+        integ.apply_ghost_boundaries(state, derivs)
+        cond.evaluate_derivatives(0.0, 0.0, db, state, derivs)
+        return derivs[rkey].values[:ni].copy()
+
+    e0 = state[key].values[:ni].copy()
+    rate(e0)
+    J = cond.implicit_jacobian(db, state, derivs, integ._boundaries)[key].toarray()
+    fd = np.empty((ni, ni))
+    for k in range(ni):
+        ep, em = e0.copy(), e0.copy()
+        ep[k] += 1e-6
+        em[k] -= 1e-6
+        fd[:, k] = (rate(ep) - rate(em)) / 2e-6
+    assert np.abs(J - fd).max() < 1e-7 * np.abs(fd).max()

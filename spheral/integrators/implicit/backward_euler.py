@@ -258,7 +258,7 @@ class BackwardEuler(ImplicitIntegrator):
 
         blocks = {}
         for p in self._packages:
-            jac = p.implicit_jacobian(self.db, state, derivs)
+            jac = p.implicit_jacobian(self.db, state, derivs, self._boundaries)
             for key, Jk in (jac or {}).items():
                 blocks[key] = Jk if key not in blocks else blocks[key] + Jk
         if not blocks:
