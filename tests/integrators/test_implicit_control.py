@@ -40,7 +40,7 @@ def test_the_first_cycles_are_explicit_rk2_steps_at_the_explicit_vote(name):
 
 
 def test_explicit_steps_below_multiplier_one_then_back_to_implicit():
-    integ, pkg = _scene("BackwardEuler", explicit_startup_cycles=0)
+    integ, pkg = _scene("BackwardEuler", explicit_startup_cycles=0, multiplier_hold=0)
     integ._dt_multiplier = 0.5
     integ._after_rejection(1)            # as after a failed try: 0.25, explicit next
     integ.step(10.0)
@@ -200,3 +200,20 @@ def test_an_implicit_vote_below_the_explicit_one_keeps_the_steps_implicit():
         dts.append(integ.last_dt)
     assert max(dts) <= 0.004 * (1 + 1e-14)
     assert integ.num_explicit_steps == 4 and integ.num_implicit_steps == 6
+
+
+def test_after_a_failed_try_the_multiplier_holds_for_a_few_steps():
+    """dt_law="grow": the multiplier stays where it succeeded for multiplier_hold accepted
+    implicit steps after a failed try, then doubles again; Spheral's law has no hold."""
+    integ, pkg = _scene("BackwardEuler", explicit_startup_cycles=0, multiplier_hold=3)
+    integ.step(10.0)
+    integ._after_rejection(1)                  # 2 -> 1, as a failed try
+    ms = []
+    for _ in range(5):
+        integ.step(10.0)
+        ms.append(integ.dt_multiplier)
+    assert ms == [1.0, 1.0, 1.0, 2.0, 4.0]
+    spheral_law, _ = _scene("BackwardEuler", explicit_startup_cycles=0, dt_law="spheral")
+    spheral_law._after_rejection(1)
+    spheral_law.step(10.0)
+    assert spheral_law.dt_multiplier == pytest.approx(0.95 * 1.01)

@@ -14,7 +14,7 @@ from _sph_helpers import run
 @pytest.mark.parametrize("integrator,n", [("CVODEIntegrator", None), ("BackwardEuler", None)])
 def test_sod_with_an_implicit_integrator(integrator, n):
     """L1 of the density below 0.02 at the default 450 nodes (measured: CVODE 3.8e-3 in 57
-    steps, 1.6 s; BackwardEuler 8.4e-3 in 99 steps here, 9.5e-3 in 79 steps and 15 s from
+    steps, 1.6 s; BackwardEuler 8.5e-3 in 102 steps, 12 of 114 tries rejected, 12 s from
     the command line, unpreconditioned on the hydro:
     its ideal H is held through each solve, without which no implicit step converged)."""
     if integrator == "CVODEIntegrator":
