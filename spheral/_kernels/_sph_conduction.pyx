@@ -18,7 +18,7 @@
 # the signal speed of eq. 30. tests/physics/test_conduction.py holds this pass to a numpy
 # reference.
 #
-# The same pass gives the physical heat conduction of spheral.physics.HeatConduction
+# The same pass gives the physical heat conduction of spheral.HeatConduction
 # (mode 1), with the node's conductivity kappa in the place of P and its temperature T in
 # that of eps, in the pairwise form of Brookshaw (1985) with the harmonic-mean
 # conductivity of Cleary & Monaghan (1999):
@@ -175,14 +175,16 @@ def heat_conduction_pairs(const int64_t[::1] pi, const int64_t[::1] pj, int dim,
     if npairs == 0:
         return
     _run("heat_conduction_pairs", 3, pi, pj, dim, kind, norm, 0.0, x, H, ones, rho, kappa,
-         ones, out, None, None, 1, npairs)
+         ones, out, None, None, 1)
 
 
 cdef _run(str name, int mode, const int64_t[::1] pi, const int64_t[::1] pj, int dim,
           int kind, double norm, double alpha, const double[:, ::1] x,
           const double[:, ::1] H, const double[::1] m, const double[::1] rho,
           const double[::1] P, const double[::1] eps, double[::1] out, blocks, ghost_rows,
-          int nthreads, Py_ssize_t n_out=-1):
+          int nthreads):
+    # mode 3 writes one value per pair into out (checked by its entry point), the others
+    # one per node, zeroed here first
     cdef _Sched S
     cdef const unsigned char* ghost = NULL
     if dim < 1 or dim > 3:
@@ -194,7 +196,7 @@ cdef _run(str name, int mode, const int64_t[::1] pi, const int64_t[::1] pj, int 
     names = ("P", "eps") if mode == 0 else ("kappa", "T")
     for what, arr in (("m", m), ("rho", rho), (names[0], P), (names[1], eps)):
         _check_rows(what, arr.shape[0], n)
-    if n_out < 0:
+    if mode != 3:
         _check_rows("out", out.shape[0], n)
     _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph." + name, &ghost)
     if n == 0:
@@ -218,6 +220,6 @@ cdef _run(str name, int mode, const int64_t[::1] pi, const int64_t[::1] pj, int 
     J.out = &out[0]
     J.ghost = ghost
     with nogil:
-        if n_out < 0:
+        if mode != 3:
             memset(&out[0], 0, n * sizeof(double))
         _run_blocks(&S, _conduction_block, &J, npairs)

@@ -245,7 +245,8 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
                          object field_type) except -1:
     # SpecificThermalEnergyPolicy.update for one fluid node list without a conduction
     # rate: its lookups and checks, the ghost refresh of velocity (and energy, for the
-    # monotone split) it asks its package for, and the compiled pair pass that applies the increment (check, then write)
+    # monotone split) it asks its package for, and the compiled pair pass that applies
+    # the increment (check, then write)
     cdef object pairs, f, nl, vel, mass, acc, rate, out, refresh, sched
     cdef list keys
     cdef str name, eps_prefix = "specific thermal energy|"

@@ -314,7 +314,6 @@ class BackwardEuler(ImplicitIntegrator):
         if worst is None:
             return ""
         return f"; largest package residual {worst[0]:.3g} from {worst[1]!r} ({worst[2]})"
-        return out
 
     def _failure_reason(self):
         solve = (f"the nonlinear solve did not reach rtol={self.rtol!r}, atol={self.atol!r} "

@@ -57,9 +57,9 @@ class ImplicitIntegrator(Integrator):
       ``multiplier_growth`` (default 2), a failed try by 1/2, so the step reaches the
       implicit vote within a few steps; after a failed try the next
       ``multiplier_hold`` (8) accepted implicit steps keep :math:`m` (on the Sod tube
-      BackwardEuler then needs 24k evaluations instead of 52k). ``dt_law="spheral"``: Spheral's law, x1.01 per
-      accepted step (its x1.2 branch cannot fire), x0.95 per failed try, capped at
-      ``max_allowed_dt_multiplier`` (100). Deliberate change: Spheral's law gives a few
+      BackwardEuler then needs 24k evaluations instead of 52k). ``dt_law="spheral"``:
+      Spheral's law, x1.01 per accepted step (its x1.2 branch cannot fire), x0.95 per
+      failed try, capped at ``max_allowed_dt_multiplier`` (100). Deliberate change: Spheral's law gives a few
       times fewer steps than an explicit method over a few hundred steps, not the factor
       a stiff problem allows.
     * The first ``explicit_startup_cycles`` cycles (default 4, Spheral's

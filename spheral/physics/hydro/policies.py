@@ -328,7 +328,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
 
     Every other registered energy rate of a node list, ``"delta specific thermal energy
     ...|<node list>"`` (the hydro package's artificial conductivity, a
-    :class:`~spheral.physics.HeatConduction` package's rate: pairwise exchanges that
+    :class:`~spheral.HeatConduction` package's rate: pairwise exchanges that
     conserve thermal energy by themselves), is added to the rate of each node.
 
     Implicit integrators replace this policy by :meth:`implicit_form` for their steps.
@@ -418,23 +418,23 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         out = self._rate_buffer(n_total)      # zeroed by the pair pass (zero=True)
         # the energies the split reads (with one list the field's own storage, which the
         # pass increments only after its pair sums)
-        u = {"u": np.ascontiguousarray(_flat(eps_fields, "energy"))} if monotone else {}
+        u = np.ascontiguousarray(_flat(eps_fields, "energy")) if monotone else None
         args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
                 np.ascontiguousarray(a), np.ascontiguousarray(r0), pairs.values, pairs.local,
                 0.5 * multiplier, out)
-        conduction = [self._other_rates(derivs, n) for n in names]
-        if len(eps_fields) == 1 and not conduction[0]:
+        others = [self._other_rates(derivs, n) for n in names]
+        if len(eps_fields) == 1 and not others[0]:
             # one list: the pair pass applies the increment too (check, then write)
             f = eps_fields[0]
             if _sph.compatible_energy(*args, zero=True, eps=f.values, multiplier=multiplier,
-                                      **_threads._at_most_now(pairs.schedule), **u) >= 0:
+                                      **_threads._at_most_now(pairs.schedule), u=u) >= 0:
                 self._raise_nonfinite(state, f, out[:f.node_list.n_internal], multiplier)
             return
-        _sph.compatible_energy(*args, zero=True, **_threads._at_most_now(pairs.schedule), **u)
+        _sph.compatible_energy(*args, zero=True, **_threads._at_most_now(pairs.schedule), u=u)
         rates = [out[start:start + f.node_list.n_internal]
                  for f, start in zip(eps_fields, pairs.offsets[:-1])]
-        for r, others in zip(rates, conduction):
-            for c in others:
+        for r, extra in zip(rates, others):
+            for c in extra:
                 r += c.values
         # every list is checked before any is written: the policy is atomic
         for f, r in zip(eps_fields, rates):
