@@ -6,7 +6,7 @@
     spheral restart FILE [--goal-time T] [--out DIR] ...
     spheral scenes [-v]
     spheral plugins [--group GROUP]
-    spheral bench [--scenes A,B] [--integrators X,Y] [--n N ...] [--out DIR]
+    spheral bench [--quick] [--scenes A,B] [--integrators X,Y] [--n N ...] [--cfl C ...] [--out DIR]
     spheral --version
 
 ``spheral run SCENE --help`` lists the scene's own options (``--n``, ``--integrator``,
@@ -129,15 +129,37 @@ def _main_parser():
     s.add_argument("-v", "--verbose", action="store_true", help="also list each scene's options")
     pl = sub.add_parser("plugins", help="list installed plugins (entry points)")
     pl.add_argument("--group", help="only this entry-point group")
-    b = sub.add_parser("bench", help="quick built-in benchmark: wall time, steps/s and error "
-                                     "of scenes and integrators")
-    b.add_argument("--scenes", default="sod",
-                   help="comma-separated scene names (default: sod)")
+    b = sub.add_parser("bench", help="work-precision benchmark: run time against error of "
+                                     "scenes, integrators, resolutions and Courant factors",
+                       description="Runs a suite of scenes x integrators x resolutions x Courant "
+                                   "factors and writes bench.json, one plot of error against "
+                                   "wall time per scene (wp-*.png) and ranking.txt (which "
+                                   "integrator reaches the target error fastest). See "
+                                   "spheral.bench for the suites.")
+    b.add_argument("--quick", action="store_true",
+                   help="the quick suite (sod, planar noh, conduction; under two minutes) "
+                        "instead of the full one")
+    b.add_argument("--scenes", default=None,
+                   help="comma-separated case labels or scene names of the suite (a scene "
+                        "outside it runs with its defaults)")
     b.add_argument("--integrators", default=None,
-                   help="comma-separated integrator names (default: the scene's default)")
+                   help="comma-separated integrator names (default: the suite's; for a scene "
+                        "outside it, the scene's default)")
     b.add_argument("--n", type=int, nargs="+", default=None,
-                   help="resolutions (default: the scene's default)")
-    b.add_argument("--out", metavar="DIR", help="also write bench.json into DIR")
+                   help="resolutions (default: the suite's, else the scene's default)")
+    b.add_argument("--cfl", type=float, nargs="+", default=None,
+                   help="Courant factors (default: the suite's, else the scene's default)")
+    b.add_argument("--repeat", type=int, default=1,
+                   help="runs per point, keeping the least wall time (default 1)")
+    b.add_argument("--max-run-seconds", type=float, default=None,
+                   help="stop a run after this much wall time and skip the larger n of its "
+                        "integrator and Courant factor (default 20 quick, 60 full)")
+    b.add_argument("--target-error", type=float, default=None,
+                   help="the L1 error the ranking asks for, in every case (default: each "
+                        "case's own)")
+    b.add_argument("--out", metavar="DIR", default="spheral-bench",
+                   help="output directory (default ./spheral-bench)")
+    b.add_argument("--no-plot", action="store_true", help="write no plots")
     b.add_argument("--debug", action="store_true", help="show tracebacks of failures")
     return p
 
@@ -605,71 +627,61 @@ def _cmd_plugins(args):
 # bench
 # ---------------------------------------------------------------------------------------
 
-def _cmd_bench(args):
-    """Run each scene x integrator x resolution once (no plots, no files) and tabulate."""
-    from . import scenes
-    from .controller import Controller
+def _bench_cases(args):
+    """The cases ``spheral bench`` runs, from the suite and ``--scenes``."""
+    import dataclasses
+
+    from . import bench, scenes
     from .errors import SceneError
 
-    rows = []
-    scene_names = [s for s in args.scenes.split(",") if s]
-    integrators = [s for s in (args.integrators or "").split(",") if s] or [None]
-    failures = 0
-    for sname in scene_names:
-        try:
-            declared = {o.name for o in scenes.scene_options(scenes.get(sname))}
-        except SceneError as exc:
-            raise UsageError(str(exc)) from None
-        for integ_name in integrators:
-            for n in (args.n or [None]):
-                opts = {}
-                if integ_name is not None:
-                    if "integrator" not in declared:
-                        raise UsageError(f"scene {sname!r} has no 'integrator' option")
-                    opts["integrator"] = integ_name
-                if n is not None:
-                    if "n" not in declared:
-                        raise UsageError(f"scene {sname!r} has no 'n' option")
-                    opts["n"] = n
-                row = {"scene": sname, **opts}
+    cases = bench.suite("quick" if args.quick else "full")
+    if args.scenes is not None:
+        wanted = [s for s in args.scenes.split(",") if s]
+        chosen = []
+        for w in wanted:
+            mine = [c for c in cases if w in (c.label, c.scene)]
+            if not mine:
                 try:
-                    scene = scenes.load(sname, **opts)
-                    problem = scene.build()
-                    ctrl = Controller(problem.integrator, progress=False, print_stats=False)
-                    ctrl.advance(problem.goal_time)
-                    errs = problem.errors(problem.db, ctrl.time) if problem.errors else {}
-                    s = ctrl.run_stats()
-                    row.update(integrator=type(problem.integrator).__name__,
-                               n=scene.params.get("n", problem.db.n_internal),
-                               nodes=int(problem.db.n_internal),
-                               steps=s["steps"], wall_s=s["wall_s"],
-                               startup_s=s["startup_s"], steps_per_s=s["steps_per_s"],
-                               node_steps_per_s=s["steps"] * problem.db.n_internal / s["wall_s"]
-                               if s["wall_s"] > 0 else 0.0,
-                               errors=errs)
-                except Exception as exc:
-                    if args.debug:
-                        traceback.print_exc()
-                    failures += 1
-                    row["error"] = _one_line(exc)
-                rows.append(row)
-                _print_bench_row(row)
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        write_summary(os.path.join(args.out, "bench.json"), _finite({"runs": rows}))
-    return EXIT_FAILURE if failures else EXIT_OK
+                    scenes.get(w)
+                except SceneError as exc:
+                    raise UsageError(str(exc)) from None
+                mine = [bench.Case(w, w, integrators=(None,), field=None)]
+            chosen.extend(c for c in mine if c not in chosen)
+        cases = tuple(chosen)
+    for c in cases:
+        declared = {o.name for o in scenes.scene_options(scenes.get(c.scene))}
+        for opt, given in (("integrator", args.integrators), ("n", args.n), ("cfl", args.cfl)):
+            if given and opt not in declared:
+                raise UsageError(f"scene {c.scene!r} has no {opt!r} option")
+    if args.target_error is not None:
+        cases = tuple(dataclasses.replace(c, target=args.target_error) for c in cases)
+    return cases
 
 
-def _print_bench_row(row):
-    if "error" in row:
-        print(f"{row['scene']:<10} {row.get('integrator', '-'):<22} failed: {row['error']}")
-        return
-    err = next(iter(row["errors"].items()), None)
-    e = f"L1({err[0]}) {err[1]['L1']:.3e}" if err else "no analytic solution"
-    print(f"{row['scene']:<10} {row['integrator']:<22} n={row['n']:<6} nodes={row['nodes']:<7} "
-          f"steps={row['steps']:<5} "
-          f"wall={row['wall_s']:.3f}s  {row['steps_per_s']:.1f} steps/s  "
-          f"{row['node_steps_per_s']:.3g} node-steps/s  {e}", flush=True)
+def _cmd_bench(args):
+    """Run the work-precision suite (or the chosen part of it) and write its results."""
+    from . import bench
+
+    cases = _bench_cases(args)
+    out = prepare_out(args.out)
+    integrators = [s for s in (args.integrators or "").split(",") if s] or None
+    name = "quick" if args.quick else "full"
+    budget = bench.BUDGETS[name] if args.max_run_seconds is None else args.max_run_seconds
+    rows = bench.run_cases(cases, integrators=integrators, n=args.n, cfl=args.cfl,
+                           repeat=args.repeat, max_seconds=budget,
+                           progress=lambda line: print(line, flush=True))
+    paths = bench.write_results(rows, cases, out, plots=not args.no_plot, suite_name=name)
+    print()
+    with open(paths["ranking"], encoding="utf-8") as fh:
+        print(fh.read(), end="")
+    print(f"wrote {paths['json']}, {paths['ranking']}"
+          + (f" and {len(paths['plots'])} plots" if paths["plots"] else ""))
+    if paths["plot_error"]:
+        print(f"no plots: {paths['plot_error']}")
+    failed = sum(r["status"] == "failed" for r in rows)
+    if failed:
+        print(f"{failed} of {len(rows)} runs failed (their errors are in bench.json)")
+    return EXIT_FAILURE if failed else EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,13 +6,59 @@ from ..errors import SceneError, SpheralError
 
 __all__ = ["as_bool", "make_kernel", "make_viscosity", "make_integrator", "reflecting", "periodic",
            "start_up", "grid_norms", "lattice_sectors", "radial_bins", "KERNELS", "VISCOSITIES",
-           "EXPLICIT_INTEGRATORS", "INTEGRATORS"]
+           "EXPLICIT_INTEGRATORS", "INTEGRATORS", "RegisteredNames"]
 
 KERNELS = ("CubicSpline", "NBSpline4", "NBSpline5", "WendlandC2", "WendlandC4", "WendlandC6")
 VISCOSITIES = ("LimitedMonaghanGingold", "MonaghanGingold", "none")
 EXPLICIT_INTEGRATORS = ("ForwardEuler", "SynchronousRK2", "CheapSynchronousRK2",
                         "PredictorCorrector", "Verlet", "SynchronousRK4")
-INTEGRATORS = EXPLICIT_INTEGRATORS + ("BackwardEuler", "CVODEIntegrator")
+
+
+class RegisteredNames(tuple):
+    """The built-in names of an entry-point group, then the other names registered in it.
+
+    A scene option's ``choices``: the built-ins are fixed (and listed first); the plugins'
+    are looked up whenever the choices are read, so an integrator a pip-installed
+    distribution registers is a valid choice without the scene knowing it.
+    """
+
+    def __new__(cls, group, builtin):
+        obj = super().__new__(cls, builtin)
+        obj.group = group
+        return obj
+
+    def _names(self):
+        from .. import plugins
+
+        builtin = tuple(super().__iter__())
+        try:
+            others = tuple(n for n in plugins.names(self.group) if n not in builtin)
+        except SpheralError:  # the registry could not be read: the built-ins stand
+            others = ()
+        return builtin + others
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __contains__(self, name):
+        return name in self._names()
+
+    def __len__(self):
+        return len(self._names())
+
+    def __getitem__(self, index):
+        return self._names()[index]
+
+    def __repr__(self):
+        return repr(self._names())
+
+    def __reduce__(self):
+        return (RegisteredNames, (self.group, tuple(super().__iter__())))
+
+
+#: Every registered integrator: the built-ins, explicit then implicit, then the plugins'.
+INTEGRATORS = RegisteredNames("spheral.integrators",
+                              EXPLICIT_INTEGRATORS + ("BackwardEuler", "CVODEIntegrator"))
 
 
 def as_bool(value):

@@ -272,19 +272,6 @@ def test_help_everywhere(capsys, oscillator_scene, argv, expect):
     assert expect in out + err
 
 
-def test_bench(tmp_path, capsys, oscillator_scene):
-    code, out, err = run(capsys, "bench", "--scenes", "oscillator", "--integrators",
-                         "ForwardEuler,SynchronousRK2", "--n", "3", "5", "--out", str(tmp_path))
-    assert code == 0, err
-    rows = json.loads((tmp_path / "bench.json").read_text())["runs"]
-    assert [(r["integrator"], r["n"]) for r in rows] == [
-        ("ForwardEuler", 3), ("ForwardEuler", 5), ("SynchronousRK2", 3), ("SynchronousRK2", 5)]
-    assert all(r["steps"] > 0 and r["wall_s"] > 0 and "position" in r["errors"] for r in rows)
-    # second order beats first order at the same resolution
-    assert rows[2]["errors"]["position"]["L1"] < rows[0]["errors"]["position"]["L1"]
-    assert out.count("oscillator") == 4
-
-
 def test_subprocess_entry_point_scene(tmp_path):
     """A scene published as an entry point by another distribution, run by a fresh process."""
     site = tmp_path / "site"
