@@ -205,8 +205,9 @@ class Sedov(Scene):
                low=0.0),
         Option("Cq", None, float, "quadratic viscosity coefficient (default: extent^2/2 planar, 2 otherwise)",
                low=0.0),
-        Option("spike_scale", 0.5, float, "width of the energy spike in units of h", low=0.0,
-               strict_low=True),
+        Option("spike_scale", 0.5, float, "width of the energy spike in units of h (0, or "
+               "narrower than the nearest node: all the energy in the node nearest the origin)",
+               low=0.0),
         Option("density_update", "integrate", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),
         Option("conductivity", 0.0, float, "artificial conductivity coefficient (Price 2008; "
@@ -247,7 +248,12 @@ class Sedov(Scene):
         # the part of the blast inside the simulated half line / quadrant / octant
         E_sim = p["E"] / 2.0 ** dim
         eta = np.linalg.norm(x, axis=1) / (n_per_h * dx)
-        w = kernel.w(eta / p["spike_scale"])
+        with np.errstate(divide="ignore"):
+            w = kernel.w(eta / p["spike_scale"]) if p["spike_scale"] > 0 else 0.0 * eta
+        if not w.sum() > 0.0:
+            # a spike narrower than the nearest node: the energy goes into that node (its
+            # images through the walls take the rest of the whole flow's blast)
+            w = (eta <= eta.min()).astype(np.float64)
         nodes.specific_thermal_energy[:] = E_sim * w / (w.sum() * nodes.mass[:])
         db = sph.DataBase([nodes])
         Q = make_viscosity(p["viscosity"], kernel, pick["Cl"], pick["Cq"])
