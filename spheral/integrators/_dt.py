@@ -143,8 +143,14 @@ class DtSelection:
         if not self._checking:
             return False
         remaining = max_time - self._step_t0
-        dt_new = self.select_dt(min(self._dt_min, remaining), min(self._dt_max, remaining),
-                                state, derivs)
+        multiplier = self._dt_multiplier
+        if not self._dt_check_multiplier:
+            self._dt_multiplier = 1.0       # the packages' own vote against this try's dt
+        try:
+            dt_new = self.select_dt(min(self._dt_min, remaining), min(self._dt_max, remaining),
+                                    state, derivs)
+        finally:
+            self._dt_multiplier = multiplier
         if dt_new < self._dt_check_frac * dt:
             _, label, reason = self._dt_choice
             self._check_vote = (label, reason)

@@ -93,6 +93,7 @@ TIME_CONTROLS = {
     "rigorous_boundaries": Boolean(),
     "cull_ghost_nodes": Boolean(),
     "clamp_dt_min": Boolean(),
+    "dt_check_multiplier": Boolean(),
     "last_dt": Real(low=0.0, low_open=True, allow_inf=True),
     "current_time": Real(),
     "current_cycle": Integer(low=0),

@@ -116,6 +116,14 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         (default 0.5).
     allow_dt_check : bool, optional
         Enable that check (default True; Spheral: False, see DESIGN "deliberate changes").
+    dt_check_multiplier : bool, optional
+        Whether the check's new vote carries the retry multiplier, as ``select_dt`` applies
+        it (default True: the spec's and Spheral's rule). Then a retry halves both sides of
+        the comparison, and a step whose new vote does not shrink with dt (an event inside
+        the step, or a first step whose starting vote had no derivatives behind it) is
+        rejected every time until the last try, which goes unchecked at 1/512 of its dt.
+        False compares the packages' own new vote with the dt of the try, so the halved
+        retries pass once dt is within ``vote / dt_check_frac``.
     clamp_dt_min : bool, optional
         What a package vote below ``dt_min`` does: False (default) fails the step with a
         :class:`~spheral.TimeStepError` naming the votes (the solution has blown up, or
@@ -226,6 +234,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     rigorous_boundaries = TimeControl()
     cull_ghost_nodes = TimeControl()
     clamp_dt_min = TimeControl()
+    dt_check_multiplier = TimeControl()
     last_dt = TimeControl()
     current_time = TimeControl()
     current_cycle = TimeControl()
@@ -240,7 +249,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     def __init__(self, db, packages=(), *, dt_min=0.0, dt_max=math.inf, dt_growth=2.0,
                  dt_check_frac=0.5, allow_dt_check=True, update_boundary_frequency=1,
                  rigorous_boundaries=False, cull_ghost_nodes=False, last_dt=math.inf,
-                 current_time=0.0, current_cycle=0, check_contracts=True, clamp_dt_min=False):
+                 current_time=0.0, current_cycle=0, check_contracts=True, clamp_dt_min=False,
+                 dt_check_multiplier=True):
         if not isinstance(db, DataBase):
             raise ValidationError(
                 f"{type(self).__name__}: parameter 'db' must be a spheral.DataBase, got "
@@ -255,6 +265,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self.rigorous_boundaries = rigorous_boundaries
         self.cull_ghost_nodes = cull_ghost_nodes
         self.clamp_dt_min = clamp_dt_min
+        self.dt_check_multiplier = dt_check_multiplier
         self.last_dt = last_dt
         self.current_time = current_time
         self.current_cycle = current_cycle
@@ -684,6 +695,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             "rigorous_boundaries": self._rigorous_boundaries,
             "cull_ghost_nodes": self._cull_ghost_nodes,
             "clamp_dt_min": self._clamp_dt_min,
+            "dt_check_multiplier": self._dt_check_multiplier,
         }
 
     def restore_dump(self, values):

@@ -97,3 +97,55 @@ def test_a_blow_up_leaves_the_state_of_the_last_good_step():
     assert integ.current_cycle == cycle
     for k, f in nodes.fields.items():
         np.testing.assert_array_equal(f.values, before[k], err_msg=k)
+
+
+def _free_lattice(**controls):
+    """A 2D lattice of gas at rest without walls: it starts to expand at its edges. Its
+    first dt vote comes before any derivative evaluation (the initial Courant vote); the
+    midpoint's viscous vote is lower, and does not shrink with dt."""
+    n, dx = 12, 1.0 / 12
+    axes = [(np.arange(n) + 0.5) * dx] * 2
+    x = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
+    kernel = sph.kernels.NBSpline(5, dim=2)
+    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=2, eos=sph.GammaLawGas(gamma=5 / 3),
+                              n_per_h=1.51, kernel_extent=kernel.kernel_extent)
+    nodes.position.values[...] = x
+    nodes.mass[:] = dx * dx
+    nodes.mass_density[:] = 1.0
+    nodes.specific_thermal_energy[:] = 1.0
+    nodes.H.values[...] = np.eye(2)[None] / (1.51 * dx)
+    db = sph.DataBase([nodes])
+    return sph.integrators.SynchronousRK2(db, [sph.SPH(db, kernel=kernel)], dt_min=1e-12,
+                                          dt_max=1.0, **controls)
+
+
+def test_dt_check_with_and_without_the_multiplier_in_its_vote():
+    # the spec's rule: the check's vote carries the multiplier, so halving cancels out and
+    # the first step is taken unchecked at 1/512 of its dt after nine rejections
+    spec = _free_lattice()
+    with pytest.warns(TimeStepWarning, match="no dt check"):
+        spec.step(1.0)
+    assert spec.stats["rejected_steps"] == 9 and spec.last_dt == pytest.approx(1.0 / 512)
+    # the packages' own vote against the try's dt: passes once dt has come down to it
+    vote = _free_lattice(dt_check_multiplier=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TimeStepWarning)
+        vote.step(1.0)
+    assert vote.stats["rejected_steps"] == 5 and vote.last_dt == pytest.approx(1.0 / 32)
+    assert vote.dump_state()["dt_check_multiplier"] is False
+    with pytest.raises(sph.ValidationError, match="dt_check_multiplier"):
+        vote.dt_check_multiplier = "no"
+
+
+@pytest.mark.parametrize("integrator", ["SynchronousRK2", "CheapSynchronousRK2"])
+def test_dt_check_rule_changes_nothing_where_no_step_is_rejected(integrator):
+    from spheral import scenes
+
+    finals = []
+    for rule in (True, False):
+        p = scenes.load("sod", n=64, integrator=integrator).build()
+        p.integrator.dt_check_multiplier = rule
+        sph.Controller(p.integrator, progress=False, print_stats=False).advance(p.goal_time)
+        assert p.integrator.stats["rejected_steps"] == 0
+        finals.append(p.db.node_lists[0].mass_density.values.copy())
+    np.testing.assert_array_equal(finals[0], finals[1])
