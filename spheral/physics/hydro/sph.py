@@ -337,7 +337,8 @@ class SPH(Physics):
             state.enroll(nl.velocity, v_policy)
             state.enroll(self.pressure(nl), self._pressure_policy)
             state.enroll(self.sound_speed(nl), self._sound_speed_policy)
-            state.enroll(self.omega(nl))
+            if self.gradh:
+                state.enroll(self.omega(nl))
             if self.compatible_energy:
                 eps_list.append(nl.specific_thermal_energy)
             else:
@@ -390,7 +391,8 @@ class SPH(Physics):
         for nl in db.fluid_node_lists:
             self.pressure(nl)
             self.sound_speed(nl)
-            self.omega(nl)
+            if self.gradh:
+                self.omega(nl)
             for name, shape in self._derivative_specs(nl):
                 self._derivative_field(name, nl, shape)
         self._update_eos(db)
