@@ -63,15 +63,15 @@ cdef inline Py_ssize_t _nodes(const int D, Py_ssize_t n, const double* H, const 
                               const double* moment, const double* tn, const double* tp,
                               const double* slope, Py_ssize_t m, const int64_t* index,
                               Py_ssize_t j0, int shift, double n_per_h,
-                              double h_min, double h_max, double* dH, double* H_new,
-                              double* moment_out, bint measure,
+                              double h_min, double h_max, double relaxation, double* dH,
+                              double* H_new, double* moment_out, bint measure,
                               double* max_change) noexcept nogil:
     # inline, and called with a literal D: the small loops over components unroll
     cdef Py_ssize_t i, j, bad = -1
     cdef int a, DD = D * D
     cdef double tr, inv_tr, trn, divv, psi, n_now, q, q2, q3, x1, x3, num, den
     cdef double h0, h1, f, c
-    cdef double change = 0.0, inv_n_per_h = 1.0 / n_per_h
+    cdef double change = 0.0, inv_n_per_h = 1.0 / n_per_h, ca = 0.4 * relaxation
     cdef double row[9]
     cdef int64_t base = 0
     if H_new != NULL:
@@ -122,7 +122,8 @@ cdef inline Py_ssize_t _nodes(const int D, Py_ssize_t n, const double* H, const 
         # (equal to ideal_h's factor within a few roundings). Both branches are one
         # expression, f = u / (u - 0.4 X (q - 1)) with u = max(q, q^3) and
         # X = min(q^2 + 1, q^3 + 1) (q^3 >= q and q^3 >= q^2 exactly when q >= 1), so that
-        # no branch fails half the time around q = 1.
+        # no branch fails half the time around q = 1. A relaxation r < 1 takes the fraction
+        # r of the rule's change of h, g = 1 + r a (s - 1): 0.4 becomes 0.4 r.
         q = n_now * inv_n_per_h
         q = q if q > 0.25 else 0.25
         q = q if q < 4.0 else 4.0
@@ -132,7 +133,7 @@ cdef inline Py_ssize_t _nodes(const int D, Py_ssize_t n, const double* H, const 
         x1 = q2 + 1.0
         x3 = q3 + 1.0
         x1 = x1 if x1 < x3 else x3
-        den = num - 0.4 * x1 * (q - 1.0)
+        den = num - ca * x1 * (q - 1.0)
         f = num / den
         # h1 = h0 / f with h0 = D / tr; the bounds (rarely binding) in multiplications
         if D < h_min * tr * f or D > h_max * tr * f:
@@ -191,13 +192,15 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
                     const double[::1] table_slope, const int64_t[::1] table_index,
                     Py_ssize_t table_j0, int table_shift,
                     double n_per_h, double h_min, double h_max, double[:, ::1] dH,
-                    double[:, ::1] H_new, double[::1] moment_out, bint measure_change=True):
+                    double[:, ::1] H_new, double[::1] moment_out, bint measure_change=True,
+                    double relaxation=1.0):
     """One node list's smoothing-scale pass: ``dH``, the ideal ``H_new`` and its moment.
 
     For internal nodes ``i = 0 .. n-1`` with flat index ``start + i``: writes
     ``dH[i] = -H[i] tr(DvDx[i]) / dim`` when ``dH`` has rows, and when ``H_new`` has rows
     the ideal H of spheral.physics.smoothing_scale.ideal_h from ``psi = moment[start + i]``
-    (``moment_out[i] = psi`` when it has rows). Arrays with zero rows are skipped.
+    (``moment_out[i] = psi`` when it has rows), its change of h scaled by ``relaxation``
+    (1: the full rule). Arrays with zero rows are skipped.
     ``table_index[b]`` is the bracket of the double whose bits are those of
     ``table_psi[table_j0]`` plus ``b << table_shift``, for every ``b`` up to the bin of
     ``table_psi[m-1]`` plus one (spheral.physics.smoothing_scale._MomentTable builds it).
@@ -213,6 +216,9 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
     """
     if dim < 1 or dim > 3:
         raise ValueError(f"_smoothing.smoothing_nodes: dim must be 1, 2 or 3, got {dim}")
+    if not (0.0 < relaxation <= 1.0):
+        raise ValueError(f"_smoothing.smoothing_nodes: relaxation must be in (0, 1], got "
+                         f"{relaxation}")
     if start < 0 or n < 0:
         raise ValueError(f"_smoothing.smoothing_nodes: start and n must be >= 0, got {start}, {n}")
     cdef Py_ssize_t DD = dim * dim, m = table_n.shape[0], b
@@ -261,11 +267,14 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
     with nogil:
         if dim == 1:
             bad = _nodes(1, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,
-                         n_per_h, h_min, h_max, dhp, hn, mo, measure_change, &change)
+                         n_per_h, h_min, h_max, relaxation, dhp, hn, mo, measure_change,
+                         &change)
         elif dim == 2:
             bad = _nodes(2, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,
-                         n_per_h, h_min, h_max, dhp, hn, mo, measure_change, &change)
+                         n_per_h, h_min, h_max, relaxation, dhp, hn, mo, measure_change,
+                         &change)
         else:
             bad = _nodes(3, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,
-                         n_per_h, h_min, h_max, dhp, hn, mo, measure_change, &change)
+                         n_per_h, h_min, h_max, relaxation, dhp, hn, mo, measure_change,
+                         &change)
     return bad, change

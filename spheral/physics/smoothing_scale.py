@@ -194,7 +194,7 @@ class _MomentTable:
         return np.interp(moment, s, n)
 
 
-def ideal_h(H, moment, n_per_h, h_min, h_max, table):
+def ideal_h(H, moment, n_per_h, h_min, h_max, table, relaxation=1.0):
     r"""The ideal H for each node (see the module docstring for the update rule).
 
     The rule in numpy: :class:`SmoothingScale` and :func:`iterate_ideal_h` run it compiled
@@ -211,6 +211,9 @@ def ideal_h(H, moment, n_per_h, h_min, h_max, table):
         Target nodes per smoothing length and bounds on h.
     table : object
         The kernel's moment inversion (``table.n_per_h(moment, need)``).
+    relaxation : float, optional
+        The fraction :math:`r \in (0, 1]` of the rule's change of h taken (default 1,
+        Spheral's rule): :math:`h_1 = (1 + r a (s - 1)) h_0`.
 
     Returns
     -------
@@ -220,7 +223,7 @@ def ideal_h(H, moment, n_per_h, h_min, h_max, table):
     moment = np.asarray(moment, dtype=np.float64)
     n_now = np.where(moment > 0.0, table.n_per_h(moment, 4.0 * n_per_h), 0.5 * n_per_h)
     s = np.clip(n_per_h / np.maximum(n_now, 1.0e-30), 0.25, 4.0)
-    a = np.where(s < 1.0, 0.4 * (1.0 + s * s), 0.4 * (1.0 + 1.0 / (s * s * s)))
+    a = relaxation * np.where(s < 1.0, 0.4 * (1.0 + s * s), 0.4 * (1.0 + 1.0 / (s * s * s)))
     h0 = dim / np.trace(H, axis1=1, axis2=2)
     h1 = np.clip((1.0 - a + a * s) * h0, h_min, h_max)
     return H * (h0 / h1)[:, None, None]
@@ -337,7 +340,7 @@ def _flat_tensors(values):
 
 
 def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
-               measure_change=True):
+               measure_change=True, relaxation=1.0):
     """Run the compiled smoothing-scale node pass over one node list; returns max h change
     (0 unless ``measure_change``)."""
     if moment is None:
@@ -348,7 +351,7 @@ def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
     bad, change = _smoothing.smoothing_nodes(start, nl.n_internal, nl.dim, H, grad, moment,
                                              tn, ts, slope, index, j0, shift, float(nl.n_per_h),
                                              float(nl.h_min), float(nl.h_max), dH, H_new,
-                                             moment_out, measure_change)
+                                             moment_out, measure_change, float(relaxation))
     if bad >= 0:
         tr = float(np.trace(H[bad].reshape(nl.dim, nl.dim)))
         psi = float(moment[start + bad]) if moment.shape[0] else float("nan")
@@ -368,11 +371,17 @@ class SmoothingScale(Physics):
         The interpolation kernel of the hydro package (for the n_per_h relation).
     method : {"ideal", "integrate", "fixed"}, optional
         How H evolves (default "ideal").
+    relaxation : float, optional
+        With "ideal": the fraction :math:`r \in (0, 1]` of the rule's change of h each
+        replacement takes, :math:`h \to (1 + r a (s - 1)) h` (default 1, Spheral's rule).
+        The rule's slope at its fixed point is :math:`1 - 0.8p` for :math:`n \propto h^p`,
+        so where :math:`p > 2.5` it overshoots into a two-cycle; relaxed it is
+        :math:`1 - 0.8rp`, which holds up to :math:`p = 2.5/r`.
 
     Raises
     ------
     ValidationError
-        If ``method`` is not one of the allowed values.
+        If ``method`` is not one of the allowed values, or ``relaxation`` not in (0, 1].
 
     Notes
     -----
@@ -382,13 +391,21 @@ class SmoothingScale(Physics):
 
     requires_connectivity = True
 
-    def __init__(self, kernel, method="ideal"):
+    def __init__(self, kernel, method="ideal", relaxation=1.0):
         super().__init__()
         if method not in H_METHODS:
             raise ValidationError(
                 f"SmoothingScale: parameter 'method' must be one of {list(H_METHODS)}, got {method!r}")
+        try:
+            relaxation = float(relaxation)
+        except (TypeError, ValueError):
+            relaxation = math.nan
+        if not 0.0 < relaxation <= 1.0:
+            raise ValidationError(
+                f"SmoothingScale: parameter 'relaxation' must be in (0, 1], got {relaxation!r}")
         self.kernel = kernel
         self.method = method
+        self.relaxation = relaxation
         self._table = _MomentTable(kernel)
         self._dH = {}
         self._newH = {}
@@ -482,7 +499,7 @@ class SmoothingScale(Physics):
                 H_new, moment_out = _no_rows((0, nl.dim * nl.dim)), _no_rows((0,))
             _node_pass(self.label(), nl, s, _flat_tensors(nl.H.values), _flat_tensors(grad),
                        moment, self._table, _flat_tensors(self._claim(self._dH[nl.name])),
-                       H_new, moment_out, measure_change=False)
+                       H_new, moment_out, measure_change=False, relaxation=self.relaxation)
             if direct is not None:
                 direct[ni:] = 0.0                    # ghost rows: the pair sums' leftovers
 

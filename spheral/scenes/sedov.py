@@ -215,6 +215,9 @@ class Sedov(Scene):
         Option("compatible_energy", True, as_bool, "compatible energy update"),
         Option("energy_weighting", "monotone", str, "split of each pair's work in the "
                "compatible energy", ("monotone", "dudt")),
+        Option("h_relaxation", 1.0, float, "fraction of the ideal-H rule's change of h taken "
+               "per replacement (0.8 stops the centre node's two-cycle under SynchronousRK2)",
+               low=0.0, strict_low=True, high=1.0),
     )
 
     reflecting = staticmethod(reflecting)
@@ -259,7 +262,7 @@ class Sedov(Scene):
         Q = make_viscosity(p["viscosity"], kernel, pick["Cl"], pick["Cq"])
         hydro = SPH(db, kernel, Q=Q, cfl=pick["cfl"], compatible_energy=p["compatible_energy"],
                     density_update=p["density_update"], conductivity=p["conductivity"],
-                    energy_weighting=p["energy_weighting"])
+                    energy_weighting=p["energy_weighting"], h_relaxation=p["h_relaxation"])
         walls = [self.reflecting(tuple(0.0 for _ in range(dim)), tuple(np.eye(dim)[k]))
                  for k in range(dim)]
         for wall in walls:

@@ -122,3 +122,24 @@ def test_sedov_planar_shock_position_200(integrator):
     print(integrator, "planar n=200 shock radius", radius, "exact", exact)
     assert abs(drift) < 1e-12
     assert abs(radius / exact - 1.0) < 0.03
+
+
+def test_relaxed_ideal_h_stops_the_centre_node_two_cycle():
+    """SPH(h_relaxation=0.8) takes 80% of the ideal-H rule's change of h per replacement:
+    the rule's slope at its fixed point becomes 1 - 0.64p, so the centre node (p about
+    3) no longer alternates, and SynchronousRK2's planar shock at n = 200 goes from +3.80%
+    to +0.08% (measured; 0.7 gives +0.35%, 0.9 +2.46%). It stays an option: at the scenes'
+    defaults it raises some L1 errors by more than 1% (planar Sedov at n = 50 with
+    CheapSynchronousRK2 +3.6%, spherical at n = 16 +3.3%)."""
+    problem = scene(Sedov, geometry="planar", n=200, integrator="SynchronousRK2",
+                    h_relaxation=0.8).build()
+    nodes = problem.db.node_lists[0]
+    E0 = _energy(nodes)
+    run(problem)
+    radius = shock_radius(np.linalg.norm(nodes.position.values, axis=1), nodes.mass_density[:],
+                          1.0, None)
+    exact = SedovSolution(1, gamma=1.4).shock_radius(problem.goal_time)
+    assert abs(_energy(nodes) / E0 - 1.0) < 1e-12
+    assert abs(radius / exact - 1.0) < 0.01
+    # Spheral's rule, the same run: the strict xfail above
+    assert abs(blast("planar", 200, "SynchronousRK2")[0] / exact - 1.0) > 0.03

@@ -40,7 +40,7 @@ def _moments(rng, n, table, n_per_h):
     return psi
 
 
-def _run(H, psi, grad, table, n_per_h, h_min, h_max, start=0):
+def _run(H, psi, grad, table, n_per_h, h_min, h_max, start=0, relaxation=1.0):
     n, dim = H.shape[0], H.shape[1]
     tab = table.compiled(4.0 * n_per_h)
     dH = np.empty((n, dim * dim))
@@ -48,8 +48,30 @@ def _run(H, psi, grad, table, n_per_h, h_min, h_max, start=0):
     mo = np.empty(n)
     moment = np.concatenate([np.full(start, np.nan), psi])   # only rows start.. are read
     bad, change = _smoothing.smoothing_nodes(start, n, dim, H.reshape(n, -1), grad.reshape(n, -1),
-                                             moment, *tab, n_per_h, h_min, h_max, dH, Hn, mo)
+                                             moment, *tab, n_per_h, h_min, h_max, dH, Hn, mo,
+                                             relaxation=relaxation)
     return bad, change, dH.reshape(H.shape), Hn.reshape(H.shape), mo
+
+
+@pytest.mark.parametrize("relaxation", [0.7, 0.3])
+@pytest.mark.parametrize("dim,kernel", KERNELS)
+def test_relaxed_node_pass_matches_numpy_reference(dim, kernel, relaxation):
+    rng = np.random.default_rng(21 + dim)
+    n, n_per_h = 300, {1: 1.51, 2: 1.3, 3: 1.1}[dim]
+    H = _tensors(rng, n, dim, False)
+    table = _MomentTable(kernel)
+    psi = _moments(rng, n, table, n_per_h)
+    bad, _, _, Hn, _ = _run(H, psi, np.zeros((n, dim, dim)), table, n_per_h, 1e-9, 1e9,
+                            relaxation=relaxation)
+    assert bad == -1
+    np.testing.assert_allclose(Hn, ideal_h(H, psi, n_per_h, 1e-9, 1e9, table, relaxation),
+                               rtol=1e-12, atol=0.0)
+    # the relaxed change of h is the fraction r of the full rule's
+    full = ideal_h(H, psi, n_per_h, 1e-9, 1e9, table)
+    h0, h1, hr = (dim / np.trace(a, axis1=1, axis2=2) for a in (H, full, Hn))
+    np.testing.assert_allclose(hr - h0, relaxation * (h1 - h0), rtol=1e-10, atol=1e-14)
+    with pytest.raises(ValueError, match="relaxation"):
+        _run(H, psi, np.zeros((n, dim, dim)), table, n_per_h, 1e-9, 1e9, relaxation=0.0)
 
 
 @pytest.mark.parametrize("isotropic", [True, False])

@@ -100,6 +100,9 @@ class SPH(Physics):
         the update; "integrate": continuity equation.
     h_update : {"ideal", "integrate", "fixed"}, optional
         Smoothing-scale evolution (default "ideal"), see :class:`SmoothingScale`.
+    h_relaxation : float, optional
+        Fraction of the ideal-H rule's change of h taken per replacement (default 1), see
+        :class:`SmoothingScale`'s ``relaxation``.
     epsilon_tensile, n_tensile : float, optional
         Tensile-instability correction (Monaghan 2000) strength and power (default 0, 4).
     correct_velocity_gradient : bool, optional
@@ -166,7 +169,8 @@ class SPH(Physics):
     def __init__(self, db, kernel, Q=None, cfl=0.25, compatible_energy=True, gradh=True,
                  xsph=False, density_update="rigorous_sum", h_update="ideal",
                  epsilon_tensile=0.0, n_tensile=4.0, correct_velocity_gradient=True,
-                 conductivity=0.0, energy_weighting="monotone", implicit_cfl=1.0):
+                 conductivity=0.0, energy_weighting="monotone", implicit_cfl=1.0,
+                 h_relaxation=1.0):
         super().__init__()
         for attr in ("kind", "norm", "kernel_extent", "dim"):
             if not hasattr(kernel, attr):
@@ -216,7 +220,7 @@ class SPH(Physics):
         self.n_tensile = _check_number("n_tensile", n_tensile, 0.0)
         self.correct_velocity_gradient = bool(correct_velocity_gradient)
         self.conductivity = _check_number("conductivity", conductivity, 0.0)
-        self.smoothing_scale = SmoothingScale(kernel, h_update)
+        self.smoothing_scale = SmoothingScale(kernel, h_update, relaxation=h_relaxation)
         self._pre_subpackages.append(Q)
         self._post_subpackages.append(self.smoothing_scale)
         self.requires_reinitialize_ghosts = density_update == "rigorous_sum" or self.gradh
