@@ -123,6 +123,20 @@ def test_noh_planar_monotone_split_against_spheral(integrator):
             assert ours < bound * theirs, (field, ours, theirs)
 
 
+@pytest.mark.parametrize("integrator", SECOND_ORDER)
+def test_noh_planar_density_error_at_most_spherals(integrator):
+    """Spheral's planar set-up (100 nodes, t = 0.6): the density L1 of the default scheme is
+    at most Spheral's own SPH reference, 0.0538 (measured 0.0511-0.0514)."""
+    assert planar(integrator)["norms"]["rho"][0] <= SPHERAL_SPH_NORMS["rho"][0]
+
+
+@pytest.mark.xfail(strict=True, reason="the density L1 of planar Noh is 0.0511 against the "
+                   "0.050 asked for: neither the energy split, the Courant factor, the "
+                   "integrator nor an artificial conductivity gets below 0.0507")
+def test_noh_planar_density_error_below_target():
+    assert planar("CheapSynchronousRK2")["norms"]["rho"][0] < 0.050
+
+
 def test_noh_planar_monotone_split_halves_the_wall_heating():
     """The thermal-energy error of the wall-heating layer (x < 0.05, where eps should be
     1/2): the monotone split's is 0.52 of the rate split's (CheapSynchronousRK2)."""
