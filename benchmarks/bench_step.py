@@ -12,8 +12,9 @@ Figures, each printed beside those recorded for commit 45867f0 in
   builtins included (``pstats.Stats.total_calls``);
 * ``noh1d us/step``: microseconds per step of the same run without the profiler, best of
   3 runs of 200 steps;
-* ``sod run s`` and ``sod L1 rho``: the built-in ``sod`` scene (450 nodes) from build to
-  goal time, best of 3, and its density error, which must not change;
+* ``sod run s`` and ``sod L1 rho``: the built-in ``sod`` scene (450 nodes) with the
+  defaults it had on 45867f0 (kernel WendlandC4, cfl 0.25), from build to goal time, best
+  of 3, and its density error, which must not change;
 * ``3d 1e5 peak MiB``: the peak resident memory of a process that builds a 3D octant of
   about 1e5 nodes (the Noh scene at n = 58) and takes 2 steps (skipped with ``--quick``).
 
@@ -93,7 +94,9 @@ def sod_run(repeat=3):
     best, l1 = np.inf, None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        problem = scenes.load("sod").build()
+        # the sod scene's defaults on 45867f0 (WendlandC4, Courant 0.25; today's are
+        # NBSpline5 and 0.5), so that the figures compare the same run
+        problem = scenes.load("sod", kernel="WendlandC4", cfl=0.25).build()
         controller = Controller(problem.integrator, progress=False, print_stats=False)
         controller.advance(problem.goal_time)
         best = min(best, time.perf_counter() - t0)

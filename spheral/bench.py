@@ -79,7 +79,7 @@ _QUICK_EXPLICIT = ("CheapSynchronousRK2", "SynchronousRK2", "SynchronousRK4")
 
 SUITES = {
     "quick": (
-        Case("sod", "sod", n=(100, 200, 400), cfl=(0.125, 0.25),
+        Case("sod", "sod", n=(100, 200, 400), cfl=(0.25, 0.5),
              integrators=_QUICK_EXPLICIT, targets=(1e-2, 5e-3)),
         Case("noh-planar", "noh", {"geometry": "planar"}, n=(50, 100, 200), cfl=(0.25, 0.5),
              integrators=_QUICK_EXPLICIT, targets=(0.06, 0.03)),
@@ -90,7 +90,7 @@ SUITES = {
     "full": (
         Case("acoustic", "acoustic", n=(50, 100, 200, 400), cfl=(0.2, 0.35, 0.5),
              targets=(1e-7, 1e-8)),
-        Case("sod", "sod", n=(100, 200, 400, 800), cfl=(0.0625, 0.125, 0.25),
+        Case("sod", "sod", n=(100, 200, 400, 800), cfl=(0.25, 0.5, 0.75),
              targets=(1e-2, 5e-3, 3e-3)),
         Case("noh-planar", "noh", {"geometry": "planar"}, n=(50, 100, 200, 400),
              cfl=(0.25, 0.5, 0.75), targets=(0.06, 0.03, 0.015)),

@@ -4,6 +4,13 @@ Gamma-law gas (gamma 1.4) on [0, 1], diaphragm at 0.5: rho 1, P 1 on the left an
 rho 0.125, P 0.1 on the right, at rest. Equal node masses: ``n`` nodes on the left half,
 ``n/8`` on the right. At t = 0.2 the waves have not reached the walls; the exact solution
 is :class:`spheral.analytic.ExactRiemann` (p* = 0.30313, u* = 0.92745).
+
+The defaults (quintic B-spline, 1.51 nodes per h, Courant 0.5) were chosen on the work-
+precision plot (``spheral bench``): against the Wendland C4 kernel at 4.01 nodes per h and
+Courant 0.25 they reach a given density error in less wall time at every resolution
+measured (n = 400: L1 3.19e-3 against 4.59e-3 in the same 0.44 s). On PySPH's Sod set-up
+(640 + 80 nodes, t = 0.15, L1 the mean over nodes of |rho - exact|), where PySPH's default
+scheme reaches 0.0028, they give 0.0020 (Wendland C4: 0.0030).
 """
 
 import numpy as np
@@ -23,12 +30,14 @@ class Sod(Scene):
     options = (
         Option("n", 400, int, "nodes on the left half [0, 0.5] (n/8 on the right)", low=16),
         Option("gamma", 1.4, float, "ratio of specific heats", low=1.0, strict_low=True),
-        Option("kernel", "WendlandC4", str, "interpolation kernel", KERNELS),
+        Option("kernel", "NBSpline5", str, "interpolation kernel (NBSpline5 with Courant 0.5 "
+               "reaches a given error in less time than WendlandC4 with 0.25: spheral bench)",
+               KERNELS),
         Option("n_per_h", None, float, "nodes per smoothing length (default: 4.01 Wendland, 1.51 B-spline)",
                low=0.0, strict_low=True),
         Option("integrator", "SynchronousRK2", str, "time integrator (the implicit ones "
                "too: they work, and do not pay on a shock tube)", INTEGRATORS),
-        Option("cfl", 0.25, float, "Courant factor", low=0.0, strict_low=True),
+        Option("cfl", 0.5, float, "Courant factor", low=0.0, strict_low=True),
         Option("goal_time", 0.2, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
         Option("energy_weighting", "monotone", str, "split of each pair's work in the "

@@ -147,16 +147,15 @@ def test_cli_bench_quick_subset_of_the_conduction_case(tmp_path, capsys):
 
 
 def test_cli_bench_failures_set_the_exit_status_and_are_reported(tmp_path, capsys):
-    # a Courant factor of 0.5 blows the tube up (4 nodes per h): that run fails, and the
-    # others are kept
-    code, out, err = run(capsys, "bench", "--scenes", "sod", "--quick", "--n", "200",
-                         "--integrators", "SynchronousRK2", "--cfl", "0.25", "0.5",
+    # a Courant factor of 2 blows the tube up: that run fails, and the others are kept
+    code, out, _ = run(capsys, "bench", "--scenes", "sod", "--quick", "--n", "200",
+                         "--integrators", "ForwardEuler", "--cfl", "0.25", "2",
                          "--no-plot", "--out", str(tmp_path))
     assert code == 1
     rows = json.loads((tmp_path / "bench.json").read_text())["runs"]
     assert [r["status"] for r in rows] == ["ok", "failed"]
     assert "below dt_min" in rows[1]["error"]
-    assert "1 runs failed: SynchronousRK2 n=200 cfl=0.5" in out
+    assert "1 runs failed: ForwardEuler n=200 cfl=2.0" in out
 
 
 @pytest.mark.parametrize("argv, message", [

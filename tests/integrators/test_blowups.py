@@ -18,7 +18,10 @@ def test_sod_blowup_names_the_vote_that_stalled_the_clock():
     returned success but the time did not advance'; the SPH acceleration vote (node 335,
     dt = 1.3e-20) that stalled it was known but not said."""
     with pytest.warns(SpheralWarning, match="cfl = 2.0 > 1"):
-        problem = scenes.load("sod", cfl=2.0, integrator="ForwardEuler").build()
+        # the set-up of the report: the scene's defaults then (WendlandC4, which fails
+        # faster than today's NBSpline5 at this Courant factor: cycle 9 against 67)
+        problem = scenes.load("sod", cfl=2.0, integrator="ForwardEuler",
+                              kernel="WendlandC4").build()
     integ = problem.integrator
     with pytest.raises(sph.StepFailedError) as info:
         while integ.current_time < problem.goal_time:

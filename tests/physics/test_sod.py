@@ -49,8 +49,8 @@ def test_sod_conserves_energy_and_momentum(integrator):
 
 def test_sod_convergence():
     """L1(rho) at n = 400, 800, 1600 falls at a rate of at least 0.7 per doubling (measured:
-    4.59e-3, 2.58e-3, 1.44e-3, rates 0.83 and 0.84; first order is the best a shock tube
-    allows)."""
+    3.19e-3, 1.64e-3, 9.2e-4, rates 0.96 and 0.83; with the former WendlandC4 / Courant 0.25
+    defaults 4.59e-3, 2.58e-3, 1.44e-3; first order is the best a shock tube allows)."""
     errs = []
     for n in (400, 800, 1600):
         problem = run(scene(Sod, n=n).build())
@@ -59,3 +59,20 @@ def test_sod_convergence():
     print("Sod L1(rho) for n = 400, 800, 1600:", errs, "rates", rates)
     assert errs[0] < 0.01
     assert np.all(rates >= 0.7), rates
+
+
+@pytest.mark.parametrize("kernel, limit", [(None, 0.0028), ("WendlandC4", 0.0032)])
+def test_sod_on_pysph_setup(kernel, limit):
+    """PySPH's Sod set-up: [-0.5, 0.5] (here [0, 1]), 640 + 80 equal-mass nodes, t = 0.15,
+    L1 the mean over nodes of |rho - exact|. PySPH's default scheme reaches 0.0028; the
+    scene's defaults give 0.0020 (measured 0.00204), the former WendlandC4 / Courant 0.25
+    defaults 0.0030 (0.00295)."""
+    from spheral.analytic.riemann import ExactRiemann
+
+    opts = {} if kernel is None else {"kernel": kernel, "cfl": 0.25}
+    problem = run(scene(Sod, n=640, goal_time=0.15, **opts).build())
+    nodes = problem.db.node_lists[0]
+    assert nodes.n_internal == 720
+    exact = ExactRiemann(1.0, 0.0, 1.0, 0.125, 0.0, 0.1, 1.4, 0.5).sample(
+        nodes.position.values[:, 0], 0.15)["rho"]
+    assert np.mean(np.abs(nodes.mass_density.values - exact)) < limit

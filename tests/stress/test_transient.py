@@ -67,7 +67,8 @@ def test_predictor_corrector_check_sees_only_the_predicted_state():
 
 def test_a_courant_factor_above_stable_is_reported_not_written(tmp_path, capsys):
     out = tmp_path / "run"
-    code = main(["run", "sod", "--set", "n=100", "--set", "cfl=0.6", "--out", str(out),
+    code = main(["run", "sod", "--set", "n=100", "--set", "cfl=2", "--set",
+                 "integrator=ForwardEuler", "--out", str(out),
                  "--no-plot"])
     err = capsys.readouterr().err
     assert code == 1
