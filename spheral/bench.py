@@ -31,13 +31,28 @@ import platform
 import time
 from dataclasses import dataclass, field
 
-from .errors import SceneError, SpheralError
+from .errors import SpheralError
 
-__all__ = ["BUDGETS", "IMPLICIT", "SUITES", "Case", "grid", "integrators_for", "plot_case", "rank",
-           "ranking_text", "run_cases", "run_one", "suite", "write_results"]
+__all__ = ["BUDGETS", "IMPLICIT", "SUITES", "Case", "grid", "integrators_for", "is_implicit",
+           "plot_case", "rank", "ranking_text", "run_cases", "run_one", "scene_options",
+           "suite", "write_results"]
 
-#: Integrators whose steps are not set by the Courant factor (their implicit votes are).
+#: The built-in integrators whose steps are not set by the Courant factor (their implicit
+#: votes are); a plugin's is recognised by its class attribute ``implicit``.
 IMPLICIT = ("BackwardEuler", "CVODEIntegrator")
+
+
+def is_implicit(name):
+    """Whether the registered integrator ``name`` is implicit (False if it cannot be
+    loaded: its runs then fail and say why)."""
+    if name in IMPLICIT:
+        return True
+    from . import plugins
+
+    try:
+        return bool(getattr(plugins.load("spheral.integrators", name), "implicit", False))
+    except Exception:  # a broken plugin: reported by its runs
+        return False
 
 
 @dataclass(frozen=True)
@@ -119,10 +134,12 @@ def suite(name):
                            f"{sorted(SUITES)}") from None
 
 
-def _scene_class(name):
+def scene_options(name):
+    """``{option name: Option}`` of the registered scene ``name`` (a Scene class or any
+    other scene object the registry accepts)."""
     from . import scenes
 
-    return scenes.get(name)
+    return {o.name: o for o in scenes.scene_options(scenes.get(name))}
 
 
 def integrators_for(case):
@@ -130,10 +147,8 @@ def integrators_for(case):
     ``integrator`` option (which lists the registered integrators the scene accepts)."""
     if case.integrators is not None:
         return tuple(case.integrators)
-    cls = _scene_class(case.scene)
-    try:
-        opt = cls.option("integrator")
-    except SceneError:
+    opt = scene_options(case.scene).get("integrator")
+    if opt is None:
         return (None,)
     return tuple(opt.choices) if opt.choices else (opt.default,)
 
@@ -146,13 +161,13 @@ def grid(case, integrators=None, n=None, cfl=None):
     """
     names = tuple(integrators) if integrators else integrators_for(case)
     ns = tuple(n) if n else (case.n or (None,))
-    declared = set(_scene_class(case.scene).option_names())
+    declared = set(scene_options(case.scene))
     cfls = tuple(cfl) if cfl else case.cfl
     if "cfl" not in declared:
         cfls = ()
     runs = []
     for name in names:
-        own = cfls if (cfl or name not in IMPLICIT) else ()
+        own = cfls if (cfl or name is None or not is_implicit(name)) else ()
         for k in ns:
             for c in (own or (None,)):
                 runs.append((name, k, c))
@@ -178,8 +193,8 @@ def run_one(scene_name, options, max_seconds=None):
            "integrator": options.get("integrator"), "n": options.get("n"),
            "cfl": options.get("cfl"), "status": "failed"}
     t0 = time.perf_counter()
+    scene = scenes.load(scene_name, **options)      # a bad option raises SceneError
     try:
-        scene = scenes.load(scene_name, **options)
         problem = scene.build()
         row["build_s"] = time.perf_counter() - t0
         ctrl = Controller(problem.integrator, progress=False, print_stats=False)
@@ -187,9 +202,7 @@ def run_one(scene_name, options, max_seconds=None):
             ctrl.stop_request = _budget(float(max_seconds))
         ctrl.advance(problem.goal_time)
         s = build_summary(ctrl, problem, scene)
-    except SceneError:
-        raise
-    except Exception as exc:  # a run that fails is a result of the benchmark
+    except Exception as exc:  # a run that fails (its build included) is a result
         from .cli import _one_line
 
         row["error"] = _one_line(exc)
@@ -219,21 +232,23 @@ def _budget(seconds):
 
 
 def run_cases(cases, integrators=None, n=None, cfl=None, progress=print, repeat=1,
-              warmup=True, max_seconds=None):
-    """Run every case's grid; returns the rows (with ``case`` and ``field`` added).
+              warmup=True, max_seconds=None, rows=None):
+    """Run every case's grid; returns the rows (with ``case`` and ``field`` added),
+    appended to ``rows`` as they come when a list is given (so an interrupted benchmark
+    keeps what it measured).
 
     ``repeat`` > 1 runs each point that many times and keeps the least wall time (the
     errors of a run do not depend on the repetition). With ``warmup`` the first point of
     each integrator in each case is run once untimed first, so that no run pays for a
     module's first import (the implicit solvers') or a cold cache. A run that uses up
-    ``max_seconds`` is stopped there (status "stopped"), and the larger resolutions of
-    the same integrator and Courant factor are not run (status "skipped").
+    ``max_seconds`` is stopped there (status "stopped"), and the resolutions of the same
+    integrator and Courant factor at least as large are not run (status "skipped").
     """
-    rows = []
+    rows = [] if rows is None else rows
     for case in cases:
-        warm, over = set(), set()
+        warm, over = set(), {}
         for name, k, c in grid(case, integrators, n, cfl):
-            if (name, c) in over:
+            if (name, c) in over and (k is None or k >= over[(name, c)]):
                 rows.append({"scene": case.scene, "case": case.label, "field": case.field,
                              "integrator": name, "n": k, "cfl": c, "status": "skipped",
                              "error": "a smaller n of this integrator and Courant factor "
@@ -248,18 +263,20 @@ def run_cases(cases, integrators=None, n=None, cfl=None, progress=print, repeat=
                 opts["n"] = k
             if c is not None:
                 opts["cfl"] = c
+            row = None
             if warmup and name not in warm:
                 warm.add(name)
-                run_one(case.scene, opts, max_seconds)
-            row = None
-            for _ in range(max(int(repeat), 1)):
+                first = run_one(case.scene, opts, max_seconds)
+                if first["status"] == "stopped":
+                    row = first                      # no second try at a run that long
+            for _ in range(0 if row is not None else max(int(repeat), 1)):
                 r = run_one(case.scene, opts, max_seconds)
                 if row is None or (r["status"] == "ok" and r["wall_s"] < row["wall_s"]):
                     row = r
                 if r["status"] != "ok":
                     break
             if row["status"] == "stopped":
-                over.add((name, c))
+                over[(name, c)] = min(over.get((name, c), k), k) if k is not None else None
             row.update(case=case.label, field=case.field)
             rows.append(row)
             if progress is not None:

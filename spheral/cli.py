@@ -648,13 +648,19 @@ def _bench_cases(args):
                 mine = [bench.Case(w, w, integrators=(None,), field=None)]
             chosen.extend(c for c in mine if c not in chosen)
         cases = tuple(chosen)
+    wanted = [s for s in (args.integrators or "").split(",") if s]
     for c in cases:
-        declared = {o.name for o in scenes.scene_options(scenes.get(c.scene))}
+        declared = bench.scene_options(c.scene)
         for opt, given in (("integrator", args.integrators), ("n", args.n), ("cfl", args.cfl)):
             if given and opt not in declared:
                 raise UsageError(f"scene {c.scene!r} has no {opt!r} option")
+        choices = declared["integrator"].choices if wanted else None
+        refused = [w for w in wanted if choices and w not in choices]
+        if refused:
+            raise UsageError(f"scene {c.scene!r} does not accept the integrator(s) {refused}; "
+                             f"it takes {list(choices)}")
     if args.target_error is not None:
-        cases = tuple(dataclasses.replace(c, target=args.target_error) for c in cases)
+        cases = tuple(dataclasses.replace(c, targets=(args.target_error,)) for c in cases)
     return cases
 
 
@@ -667,10 +673,14 @@ def _cmd_bench(args):
     integrators = [s for s in (args.integrators or "").split(",") if s] or None
     name = "quick" if args.quick else "full"
     budget = bench.BUDGETS[name] if args.max_run_seconds is None else args.max_run_seconds
-    rows = bench.run_cases(cases, integrators=integrators, n=args.n, cfl=args.cfl,
-                           repeat=args.repeat, max_seconds=budget,
-                           progress=lambda line: print(line, flush=True))
-    paths = bench.write_results(rows, cases, out, plots=not args.no_plot, suite_name=name)
+    rows = []
+    try:
+        bench.run_cases(cases, integrators=integrators, n=args.n, cfl=args.cfl,
+                        repeat=args.repeat, max_seconds=budget, rows=rows,
+                        progress=lambda line: print(line, flush=True))
+    finally:
+        # what was measured is written even when the benchmark is interrupted
+        paths = bench.write_results(rows, cases, out, plots=not args.no_plot, suite_name=name)
     print()
     with open(paths["ranking"], encoding="utf-8") as fh:
         print(fh.read(), end="")

@@ -376,7 +376,8 @@ class SmoothingScale(Physics):
         replacement takes, :math:`h \to (1 + r a (s - 1)) h` (default 1, Spheral's rule).
         The rule's slope at its fixed point is :math:`1 - 0.8p` for :math:`n \propto h^p`,
         so where :math:`p > 2.5` it overshoots into a two-cycle; relaxed it is
-        :math:`1 - 0.8rp`, which holds up to :math:`p = 2.5/r`.
+        :math:`1 - 0.8rp`, which holds up to :math:`p = 2.5/r`. The start-up iteration
+        (:func:`iterate_ideal_h`) takes the full rule: it has the same fixed point.
 
     Raises
     ------

@@ -1,5 +1,7 @@
 """Pieces the built-in hydro scenes share: kernels, integrators, walls, start-up, norms."""
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from ..errors import SceneError, SpheralError
@@ -14,46 +16,56 @@ EXPLICIT_INTEGRATORS = ("ForwardEuler", "SynchronousRK2", "CheapSynchronousRK2",
                         "PredictorCorrector", "Verlet", "SynchronousRK4")
 
 
-class RegisteredNames(tuple):
+class RegisteredNames(Sequence):
     """The built-in names of an entry-point group, then the other names registered in it.
 
     A scene option's ``choices``: the built-ins are fixed (and listed first); the plugins'
     are looked up whenever the choices are read, so an integrator a pip-installed
-    distribution registers is a valid choice without the scene knowing it.
+    distribution registers is a valid choice without the scene knowing it. Two of these
+    are equal when they list the built-ins of the same group; the hash follows that, and
+    does not change when plugins come and go.
     """
 
-    def __new__(cls, group, builtin):
-        obj = super().__new__(cls, builtin)
-        obj.group = group
-        return obj
+    __slots__ = ("group", "builtin")
+
+    def __init__(self, group, builtin):
+        self.group = group
+        self.builtin = tuple(builtin)
 
     def _names(self):
         from .. import plugins
 
-        builtin = tuple(super().__iter__())
         try:
-            others = tuple(n for n in plugins.names(self.group) if n not in builtin)
+            others = tuple(n for n in plugins.names(self.group) if n not in self.builtin)
         except SpheralError:  # the registry could not be read: the built-ins stand
             others = ()
-        return builtin + others
+        return self.builtin + others
+
+    def __getitem__(self, index):
+        return self._names()[index]
+
+    def __len__(self):
+        return len(self._names())
 
     def __iter__(self):
         return iter(self._names())
 
     def __contains__(self, name):
-        return name in self._names()
+        return name in self.builtin or name in self._names()
 
-    def __len__(self):
-        return len(self._names())
+    def __eq__(self, other):
+        if isinstance(other, RegisteredNames):
+            return (self.group, self.builtin) == (other.group, other.builtin)
+        return NotImplemented
 
-    def __getitem__(self, index):
-        return self._names()[index]
+    def __hash__(self):
+        return hash((RegisteredNames, self.group, self.builtin))
 
     def __repr__(self):
         return repr(self._names())
 
     def __reduce__(self):
-        return (RegisteredNames, (self.group, tuple(super().__iter__())))
+        return (RegisteredNames, (self.group, self.builtin))
 
 
 #: Every registered integrator: the built-ins, explicit then implicit, then the plugins'.

@@ -251,8 +251,9 @@ class Sedov(Scene):
         # the part of the blast inside the simulated half line / quadrant / octant
         E_sim = p["E"] / 2.0 ** dim
         eta = np.linalg.norm(x, axis=1) / (n_per_h * dx)
-        with np.errstate(divide="ignore"):
-            w = kernel.w(eta / p["spike_scale"]) if p["spike_scale"] > 0 else 0.0 * eta
+        with np.errstate(over="ignore"):
+            arg = eta / p["spike_scale"] if p["spike_scale"] > 0 else np.full_like(eta, np.inf)
+        w = kernel.w(arg) if np.all(np.isfinite(arg)) else np.zeros_like(eta)
         if not w.sum() > 0.0:
             # a spike narrower than the nearest node: the energy goes into that node (its
             # images through the walls take the rest of the whole flow's blast)

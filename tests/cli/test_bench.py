@@ -184,3 +184,59 @@ def test_a_run_over_its_budget_is_stopped_and_larger_ones_skipped(oscillator_sce
     assert "no run reaches it" in text              # a stopped run is not ranked
     assert "1 runs used up their budget: ForwardEuler n=4" in text
     assert "1 runs were skipped after that: ForwardEuler n=8" in text
+
+
+def test_cli_bench_target_error_replaces_every_case_target(tmp_path, capsys):
+    code, out, err = run(capsys, "bench", "--quick", "--scenes", "conduction", "--n", "50",
+                         "--integrators", "SynchronousRK2", "--target-error", "0.5",
+                         "--no-plot", "--out", str(tmp_path))
+    assert code == 0, err
+    assert "conduction: L1(specific thermal energy) <= 0.5\n  1. SynchronousRK2" in out
+    assert "<= 0.0003" not in out
+
+
+def test_cli_bench_refuses_an_integrator_a_case_does_not_take_before_running(tmp_path, capsys):
+    code, out, err = run(capsys, "bench", "--quick", "--integrators", "NoSuchIntegrator",
+                         "--out", str(tmp_path))
+    assert code == 2 and "does not accept the integrator(s) ['NoSuchIntegrator']" in err
+    assert "sod " not in out and not (tmp_path / "bench.json").exists()
+
+
+def test_a_build_failure_is_a_failed_row_not_the_end_of_the_benchmark(oscillator_scene):
+    class Broken(SynchronousRK2):
+        def __init__(self, *args, **kwargs):
+            raise RuntimeError("cannot be built")
+
+    plugins.register("spheral.integrators", "BrokenRK2", Broken, override=True)
+    try:
+        case = bench.Case("sod", "sod", n=(40,), cfl=(0.25,),
+                          integrators=("BrokenRK2", "SynchronousRK2"), targets=(1.0,))
+        rows = bench.run_cases([case], progress=None)
+    finally:
+        plugins.unregister("spheral.integrators", "BrokenRK2")
+    assert [r["status"] for r in rows] == ["failed", "ok"]
+    assert "cannot be built" in rows[0]["error"]
+
+
+def test_rows_are_kept_as_they_come_and_budgets_skip_only_larger_n(oscillator_scene):
+    case = bench.Case("osc", "oscillator", n=(8, 4), cfl=(0.05,), integrators=("ForwardEuler",),
+                      field="position", targets=(1.0,))
+    kept = []
+    bench.run_cases([case], progress=None, max_seconds=0.0, rows=kept)
+    # n = 8 ran out of time; n = 4 is smaller, so it runs (and runs out of time too)
+    assert [(r["n"], r["status"]) for r in kept] == [(8, "stopped"), (4, "stopped")]
+
+
+def test_a_plugin_implicit_integrator_gets_one_courant_factor():
+    from spheral.integrators import BackwardEuler
+
+    class MyImplicit(BackwardEuler):
+        pass
+
+    plugins.register("spheral.integrators", "MyImplicit", MyImplicit, override=True)
+    try:
+        assert bench.is_implicit("MyImplicit") and not bench.is_implicit("SynchronousRK2")
+        case = bench.Case("sod", "sod", n=(40,), cfl=(0.1, 0.2), integrators=("MyImplicit",))
+        assert bench.grid(case) == [("MyImplicit", 40, None)]
+    finally:
+        plugins.unregister("spheral.integrators", "MyImplicit")

@@ -94,14 +94,16 @@ def test_sedov_cylindrical_shock_position(integrator):
 # alternates the two values from step to step; SynchronousRK2 replaces twice, so every step
 # starts on the small value and every midpoint evaluation -- the one that advances the
 # state -- sees the large one. Holding that one node's H over the half step puts the shock
-# at +0.85, +0.59, +0.28, +0.09%. The remedies (a damped ideal-H rule, or an incremented H
-# in SynchronousRK2's half step) depart from Spheral and wait for a design decision. In 2D
+# at +0.85, +0.59, +0.28, +0.09%. A relaxed ideal-H rule (SPH(h_relaxation=0.8), tested
+# below) removes the two-cycle; it stays an option, because at the scenes' defaults it
+# raises some other L1 errors by more than 1%. Incrementing H in SynchronousRK2's half step
+# also removes it (-0.09% at n = 200, measured) but raises the 3D Sedov error by 14%. In 2D
 # at n = 50 SynchronousRK2 lands at +2.85%, and at +3.08% with the numpy ideal_h in place
 # of the compiled node pass, which agrees with it to 1e-15 per node: the 2D value straddles
 # the threshold with round-off and says nothing about the defect, so the expected failure
 # sits on the planar n = 200 case, the same to four digits on both paths.
 _SRK2_DRIFT = pytest.mark.xfail(strict=True, reason="SynchronousRK2 + ideal H: the planar "
-                                "shock drifts ahead with resolution, +3.86% at n = 200 (see "
+                                "shock drifts ahead with resolution, +3.80% at n = 200 (see "
                                 "the comment above)")
 
 

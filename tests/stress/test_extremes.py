@@ -152,3 +152,9 @@ def test_an_empty_node_list_beside_a_full_one_changes_nothing():
     assert steps == steps2 > 5
     for key, value in alone.items():
         np.testing.assert_array_equal(beside[key], value, err_msg=str(key))
+
+
+def test_a_subnormal_spike_puts_the_blast_in_one_node():
+    p = scenes.load("sedov", geometry="planar", n=20, spike_scale=5e-324).build()
+    eps = p.db.node_lists[0].specific_thermal_energy.values
+    assert np.count_nonzero(eps) == 1 and np.all(np.isfinite(eps))

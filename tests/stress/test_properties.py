@@ -151,11 +151,14 @@ def test_random_lattice_perturbations_run_physically_or_fail_as_spheral_errors(
     ctrl = sph.Controller(integ, progress=False, print_stats=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sph.SpheralWarning)
-        try:
-            ctrl.step(8)
-        except sph.SpheralError:
-            check_finite = [np.all(np.isfinite(f.values)) for f in nodes.fields.values()]
-            assert all(check_finite)          # a failed step restored its start
-            return
+        for _ in range(8):
+            before = {k: f.values.copy() for k, f in nodes.fields.items()}
+            try:
+                ctrl.step(1)
+            except sph.SpheralError:
+                # a failed step put back the state it started from, value for value
+                for k, f in nodes.fields.items():
+                    np.testing.assert_array_equal(f.values, before[k], err_msg=k)
+                return
     check_physical(db)
     assert abs(total_energy(db) / e0 - 1.0) < 1e-10
