@@ -114,7 +114,7 @@ SUITES = {
         Case("sedov-planar", "sedov", {"geometry": "planar"}, n=(25, 50, 100, 200),
              cfl=(0.25, 0.5, 0.75), targets=(0.1, 0.05, 0.025)),
         Case("sedov-cylindrical", "sedov", {"geometry": "cylindrical"}, n=(20, 30, 40, 60),
-             cfl=(0.125, 0.25, 0.5), targets=(0.6, 0.4)),
+             cfl=(0.125, 0.25, 0.375), targets=(0.6, 0.4)),
         Case("conduction", "conduction", n=(100, 200, 400, 800),
              field="specific thermal energy", targets=(3e-4, 1e-4)),
     ),
@@ -381,7 +381,7 @@ def plot_case(rows, case, path):
     good = [r for r in mine if r["status"] == "ok" and l1(r) is not None and r["wall_s"] > 0]
     if not good:
         return None
-    fig, (ax,) = _figure(1, width=6.8, height=4.8)
+    fig, (ax,) = _figure(1, width=8.6, height=4.8)
     markers = ("o", "s", "^", "D", "v", "P")
     cfls = sorted({r["cfl"] for r in good if r["cfl"] is not None})
     names = list(dict.fromkeys(r["integrator"] for r in mine if r.get("integrator")))
@@ -421,7 +421,7 @@ def plot_case(rows, case, path):
                  "(markers: runs; lines: each integrator's runs not beaten by its others "
                  "in both; numbers: n)", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
     return path

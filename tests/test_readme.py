@@ -20,3 +20,15 @@ def test_readme_script_runs_and_gives_the_shocked_density():
         exec(compile(blocks[0], str(README), "exec"), namespace)
     rho = namespace["nodes"].mass_density[10:30].mean()
     assert rho == pytest.approx(4.0, rel=0.05)
+
+
+def test_readme_pictures_and_paths_exist():
+    text = README.read_text()
+    root = README.parent
+    pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert pictures
+    for path in pictures:
+        assert (root / path).is_file(), path
+    for path in re.findall(r"`((?:benchmarks|tests|spheral|examples)/[\w./-]+)`", text):
+        if "<" not in path and "*" not in path:
+            assert (root / path).exists(), path
