@@ -94,6 +94,12 @@ def main(argv=None):
           f"best of {args.repeat} x {args.steps} steps")
     print(f"{'piece':26s} {'ms/step':>9s} {'reference':>10s} {'ratio':>7s}")
     for label, options, controls in PIECES:
+        if controls.get("gravity"):
+            try:
+                import spheral_gravity  # noqa: F401
+            except ImportError:
+                print(f"{label:26s} (spheral-gravity is not installed)")
+                continue
         ref, mine = np.inf, np.inf
         for _ in range(args.repeat):
             ref = min(ref, step_time(args.n, args.dim, {}, {}, args.steps))

@@ -74,14 +74,19 @@ def sedov(geometry, n):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100_000)
+    ap.add_argument("--quick", action="store_true",
+                    help="1000 acoustic steps, the smallest tube and blast only (a check that "
+                         "the script runs)")
     args = ap.parse_args(argv)
-    acoustic(args.steps)
+    acoustic(1000 if args.quick else args.steps)
     print("shock tube rho 1, P 1 | rho 1e-3, P 1e-5 at t = 0.1:")
-    for n in (100, 200, 400):
+    for n in ((100,) if args.quick else (100, 200, 400)):
         for du in ("rigorous_sum", "sum", "integrate"):
             shock_tube(n, du)
     print("Sedov with the energy in one node:")
-    for geometry, ns in (("planar", (50, 100, 200)), ("cylindrical", (30, 60))):
+    blasts = ((("planar", (50,)),) if args.quick
+              else (("planar", (50, 100, 200)), ("cylindrical", (30, 60))))
+    for geometry, ns in blasts:
         for n in ns:
             sedov(geometry, n)
 

@@ -21,6 +21,7 @@ TINY = {
     "bench_integrators": ["--nodes", "20", "--steps", "20", "--repeat", "1"],
     "bench_neighbors": ["--dims", "1", "--repeat", "1", "--h-ratios"],
     "bench_noh": ["--n", "6", "--time", "0.05"],
+    "bench_pieces": ["--n", "10", "--steps", "1", "--repeat", "1"],
     "bench_sph": ["--sizes", "1e3", "--dims", "1", "2", "--steps", "1", "--repeat", "1"],
     "bench_state": ["--quick"],
     "bench_step": ["--quick"],
@@ -37,6 +38,13 @@ def test_benchmark_runs(name):
                          capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert len(out.stdout.splitlines()) >= 3, out.stdout
+
+
+def test_long_stress_runs_at_its_quick_size():
+    out = subprocess.run([sys.executable, str(BENCH / "stress_long.py"), "--quick"],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "dE/E" in out.stdout and "sedov planar" in out.stdout
 
 
 def test_benchmark_only_modules_are_not_shipped():
