@@ -10,7 +10,7 @@ import importlib
 import pytest
 
 # integrator name -> the module it needs (an extra of the package)
-_NEEDS = {"CVODEIntegrator": ("sksundae", "scikit-sundae, pip install 'spheral[implicit]'")}
+_NEEDS = {"CVODEIntegrator": ("sksundae", "scikit-sundae, pip install 'pyspheral[implicit]'")}
 
 
 def _importable(module):

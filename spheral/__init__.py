@@ -21,7 +21,6 @@ import os as _os
 # (a parameter sweep, a test runner) more than twice its time (see spheral.threads).
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from importlib.metadata import PackageNotFoundError, version as _version  # noqa: E402
 
 from .errors import *  # noqa: F401,F403
 from .errors import __all__ as _errors_all
@@ -50,10 +49,7 @@ from .controller import Controller, conserved_totals
 from . import threads
 from .threads import get_num_threads, set_num_threads
 
-try:
-    __version__ = _version("spheral")
-except PackageNotFoundError:  # running from a source tree without metadata
-    __version__ = "0.0.0+unknown"
+from ._version import __version__  # the one source (the distribution is ``pyspheral``)
 
 __all__ = [
     *_errors_all,

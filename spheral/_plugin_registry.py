@@ -32,7 +32,7 @@ __all__ = ["PluginRegistry", "PluginInfo", "GROUPS", "AUTOLOAD_ENV", "CORE_DISTR
 
 GROUPS = ("spheral.physics", "spheral.policies", "spheral.integrators", "spheral.scenes")
 AUTOLOAD_ENV = "SPHERAL_DISABLE_PLUGIN_AUTOLOAD"
-CORE_DISTRIBUTION = "spheral"
+CORE_DISTRIBUTION = "pyspheral"
 RUNTIME_DISTRIBUTION = "(runtime)"
 
 _UNSET = object()
@@ -52,8 +52,9 @@ def provides_spheral(dist):
 
     Read from its own metadata (``top_level.txt``, else its file list) and kept per
     distribution name; a distribution without either is the host only under the name
-    ``spheral``. Plugin distributions ship their own packages, so this tells the host's
-    entry points from theirs without assuming the host's distribution name.
+    ``pyspheral`` (:data:`CORE_DISTRIBUTION`). Plugin distributions ship their own
+    packages, so this tells the host's entry points from theirs without assuming the
+    host's distribution name.
     """
     name = canonical_distribution_name(dist.metadata.get("Name") or "")
     known = _PROVIDES.get(name)

@@ -19,7 +19,7 @@ def _figure(n_panels, width=4.2, height=3.2):
         from matplotlib.figure import Figure
     except ImportError as exc:
         raise SpheralError(
-            "plotting needs matplotlib: pip install 'spheral[plot]' (or matplotlib)") from exc
+            "plotting needs matplotlib: pip install 'pyspheral[plot]' (or matplotlib)") from exc
     cols = 2 if n_panels == 4 else (min(n_panels, 3) or 1)
     rows = -(-n_panels // cols) or 1
     fig = Figure(figsize=(width * cols, height * rows), layout="constrained")

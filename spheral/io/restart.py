@@ -349,12 +349,9 @@ def capture(integrator, metadata=None):
 
 
 def _spheral_version():
-    try:
-        from importlib.metadata import version
+    from .._version import __version__
 
-        return version("spheral")
-    except Exception:
-        return "0.0.0+unknown"
+    return __version__
 
 
 # ---------------------------------------------------------------------------------------

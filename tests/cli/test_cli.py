@@ -243,7 +243,7 @@ def test_plugins_listing(capsys):
     assert code == 0
     rows = [line.split() for line in out.splitlines()]
     assert rows[0] == ["group", "name", "distribution", "version", "value"]
-    assert ["spheral.integrators", "ForwardEuler", "spheral", sph.__version__,
+    assert ["spheral.integrators", "ForwardEuler", "pyspheral", sph.__version__,
             "spheral.integrators:ForwardEuler"] in rows
     code, out, _ = run(capsys, "plugins", "--group", "spheral.policies")
     assert code == 0 and "spheral.integrators" not in out and "IncrementState" in out

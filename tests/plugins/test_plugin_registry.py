@@ -153,10 +153,11 @@ def test_runtime_register_resolves_a_clash_deliberately(fake_site):
 
 
 def test_autoload_switch_keeps_builtins_and_runtime_registrations(fake_site, monkeypatch):
-    # a stand-in for spheral's own metadata: found first on sys.path, so it is "spheral"
+    # a stand-in for spheral's own metadata (distribution "pyspheral"): found first on
+    # sys.path, so it is the host
     core = scene_module(fake_site, "core")
     third = scene_module(fake_site, "third")
-    fake_site.add_distribution("spheral", "9.9", {SCENES: {"builtin-tube": f"{core}:tube"}})
+    fake_site.add_distribution("pyspheral", "9.9", {SCENES: {"builtin-tube": f"{core}:tube"}})
     fake_site.add_distribution("third-party", "1.0", {SCENES: {"extra": f"{third}:blast"}})
     assert {"builtin-tube", "extra"} <= set(plugins.names(SCENES))
 
@@ -165,7 +166,7 @@ def test_autoload_switch_keeps_builtins_and_runtime_registrations(fake_site, mon
     plugins.register(SCENES, "scripted", lambda: "scripted")
     try:
         assert plugins.names(SCENES) == ("builtin-tube", "scripted")
-        assert [r.distribution for r in plugins.describe(SCENES)] == ["spheral", "(runtime)"]
+        assert [r.distribution for r in plugins.describe(SCENES)] == ["pyspheral", "(runtime)"]
         assert plugins.load(SCENES, "builtin-tube")() == {"scene": "tube"}
         with pytest.raises(PluginError) as info:
             plugins.load(SCENES, "extra")
@@ -280,21 +281,21 @@ def test_a_plugin_cannot_shadow_a_built_in(fake_site):
 def test_the_host_is_the_distribution_that_provides_the_package(fake_site):
     """Recognised from each distribution's own metadata (the top-level packages it
     installs), not by a hard-coded name: the distribution is to be renamed while the import
-    name stays."""
+    name stays (it was renamed once, from spheral to pyspheral)."""
     import importlib.metadata
 
     from spheral import _plugin_registry as reg
 
-    host = importlib.metadata.distribution("spheral")
+    host = importlib.metadata.distribution("pyspheral")
     assert reg.provides_spheral(host)
-    fake_site.add_distribution("pyspheral", "9.0", {})
+    fake_site.add_distribution("spheral-renamed", "9.0", {})
     fake_site.add_distribution("spheral-gravity-like", "1.0", {})
-    renamed = fake_site.root / "pyspheral-9.0.dist-info"
+    renamed = fake_site.root / "spheral_renamed-9.0.dist-info"
     (renamed / "top_level.txt").write_text("spheral\n")
     (fake_site.root / "spheral_gravity_like-1.0.dist-info" / "top_level.txt").write_text(
         "spheral_gravity_like\n")
     plugins.refresh()
-    assert reg.provides_spheral(importlib.metadata.distribution("pyspheral"))
+    assert reg.provides_spheral(importlib.metadata.distribution("spheral-renamed"))
     assert not reg.provides_spheral(importlib.metadata.distribution("spheral-gravity-like"))
 
 

@@ -105,7 +105,7 @@ def test_listing_imports_no_plugin():
 
 def test_autoload_switch_hides_installed_plugins():
     report = _run(LIST_AND_REPORT, SPHERAL_DISABLE_PLUGIN_AUTOLOAD="1")
-    assert report["dists"] == ["spheral"]
+    assert report["dists"] == ["pyspheral"]
     assert "ConstantGravity" not in report["names"]["spheral.physics"]
     assert "IncrementState" in report["names"]["spheral.policies"]
     assert "DampedIncrementState" not in report["names"]["spheral.policies"]

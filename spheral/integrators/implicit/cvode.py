@@ -27,7 +27,7 @@ def _cvode_class():
     except ImportError as exc:
         raise IntegratorError(
             "CVODEIntegrator needs scikit-sundae (SUNDIALS' CVODE): install it with "
-            "pip install 'spheral[implicit]'") from exc
+            "pip install 'pyspheral[implicit]'") from exc
     return CVODE
 
 
@@ -82,7 +82,7 @@ class CVODEIntegrator(ImplicitIntegrator):
     ValidationError
         An option outside its allowed values.
     IntegratorError
-        Stepping without scikit-sundae installed (``pip install 'spheral[implicit]'``).
+        Stepping without scikit-sundae installed (``pip install 'pyspheral[implicit]'``).
 
     Notes
     -----
