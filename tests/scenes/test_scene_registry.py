@@ -124,4 +124,4 @@ def test_built_in_scenes_are_registered_as_entry_points():
     rows = {r.name: r for r in plugins.describe("spheral.scenes")}
     for name in ("sod", "noh", "sedov", "acoustic"):
         assert name in rows, f"scene {name!r} is not an entry point of spheral.scenes"
-        assert rows[name].distribution == "spheral"
+        assert rows[name].distribution == "pyspheral"
