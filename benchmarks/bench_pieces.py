@@ -13,12 +13,17 @@ checks that a piece turned off registers nothing and runs no pass.
 """
 
 import argparse
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 import spheral as sph
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
+from lattices import lattice_gas  # noqa: E402
 
 LIGHT = {"gradh": False, "h_update": "fixed", "density_update": "integrate",
          "compatible_energy": False}
@@ -51,23 +56,7 @@ def build(n, dim, options, controls):
     if controls.pop("gravity", False):
         from spheral_gravity import ConstantGravity
         packages.append(ConstantGravity(g=tuple([0.0] * (dim - 1) + [-1e-3])))
-    dx = 1.0 / n
-    axes = [(np.arange(n) + 0.5) * dx] * dim
-    x = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
-    kernel = sph.kernels.NBSpline(5, dim=dim)
-    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=dim, eos=sph.GammaLawGas(gamma=5 / 3),
-                              n_per_h=1.51, kernel_extent=kernel.kernel_extent)
-    nodes.position.values[...] = x
-    nodes.mass[:] = dx ** dim
-    nodes.mass_density[:] = 1.0
-    nodes.specific_thermal_energy[:] = 1.0 + 0.1 * x[:, 0]
-    nodes.H.values[...] = np.eye(dim)[None] / (1.51 * dx)
-    db = sph.DataBase([nodes])
-    hydro = sph.SPH(db, kernel=kernel, **options)
-    for k in range(dim):
-        e = np.eye(dim)[k]
-        hydro.append_boundary(sph.ReflectingBoundary(point=tuple(0.0 * e), normal=tuple(e)))
-        hydro.append_boundary(sph.ReflectingBoundary(point=tuple(e), normal=tuple(-e)))
+    db, hydro = lattice_gas(n, dim, eps=lambda x: 1.0 + 0.1 * x[:, 0], **options)
     return sph.integrators.SynchronousRK2(db, [hydro] + packages, dt_min=1e-12, dt_max=1e-3,
                                           allow_dt_check=False, **controls)
 

@@ -1,9 +1,14 @@
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import spheral as sph
+
+# shared test helpers (tests/_support) for every directory of tests
+sys.path.insert(0, str(Path(__file__).resolve().parent / "_support"))
 
 # Two test workers on two cores: each runs its pair passes on one thread unless a test
 # asks for more (the threaded passes give the same results on any number; the tests of

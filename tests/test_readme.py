@@ -32,3 +32,9 @@ def test_readme_pictures_and_paths_exist():
     for path in re.findall(r"`((?:benchmarks|tests|spheral|examples)/[\w./-]+)`", text):
         if "<" not in path and "*" not in path:
             assert (root / path).exists(), path
+
+
+def test_ci_runs_the_readme_test_command_verbatim():
+    commands = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)[0].splitlines()
+    ci = (README.parent / ".ci" / "run").read_text().splitlines()
+    assert commands[1] in ci

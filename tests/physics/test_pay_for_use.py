@@ -5,6 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
+from lattices import lattice_gas
 
 import spheral as sph
 import spheral.physics.hydro.sph as sph_module
@@ -12,25 +13,7 @@ from spheral.state import State, StateDerivatives
 
 
 def _lattice(n=8, dim=2, walls=True, **sph_options):
-    dx = 1.0 / n
-    axes = [(np.arange(n) + 0.5) * dx] * dim
-    x = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
-    kernel = sph.kernels.NBSpline(5, dim=dim)
-    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=dim, eos=sph.GammaLawGas(gamma=5 / 3),
-                              n_per_h=1.51, kernel_extent=kernel.kernel_extent)
-    nodes.position.values[...] = x
-    nodes.mass[:] = dx ** dim
-    nodes.mass_density[:] = 1.0
-    nodes.specific_thermal_energy[:] = 1.0 + 0.1 * x[:, 0]
-    nodes.H.values[...] = np.eye(dim)[None] / (1.51 * dx)
-    db = sph.DataBase([nodes])
-    hydro = sph.SPH(db, kernel=kernel, **sph_options)
-    if walls:
-        for k in range(dim):
-            e = np.eye(dim)[k]
-            hydro.append_boundary(sph.ReflectingBoundary(point=tuple(0.0 * e), normal=tuple(e)))
-            hydro.append_boundary(sph.ReflectingBoundary(point=tuple(e), normal=tuple(-e)))
-    return db, hydro
+    return lattice_gas(n, dim, walls=walls, eps=lambda x: 1.0 + 0.1 * x[:, 0], **sph_options)
 
 
 def _registered(db, packages, integrator="SynchronousRK2", steps=2, **controls):

@@ -6,6 +6,7 @@ import warnings
 import numpy as np
 import pytest
 from _problems import check_physical, fields_of, total_energy, tube, walled_hydro
+from lattices import lattice_gas, lattice_points
 
 import spheral as sph
 from spheral import scenes
@@ -95,24 +96,9 @@ def test_noh_cold_inflow_stays_cold_ahead_of_the_shock(geometry, n):
 @pytest.mark.parametrize("separation", [0.0, 1e-12])
 def test_nodes_at_nearly_zero_separation(dim, separation):
     n = {1: 64, 2: 16, 3: 8}[dim]
-    dx = 1.0 / n
-    axes = [(np.arange(n) + 0.5) * dx] * dim
-    x = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
+    x = lattice_points(n, dim)
     x = np.concatenate([x, x[[x.shape[0] // 2]] + separation])
-    kernel = sph.kernels.NBSpline(5, dim=dim)
-    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=dim, eos=sph.GammaLawGas(gamma=5 / 3),
-                              n_per_h=1.51, kernel_extent=kernel.kernel_extent)
-    nodes.position.values[...] = x
-    nodes.mass[:] = dx ** dim
-    nodes.mass_density[:] = 1.0
-    nodes.specific_thermal_energy[:] = 1.0
-    nodes.H.values[...] = np.eye(dim)[None] / (1.51 * dx)
-    db = sph.DataBase([nodes])
-    hydro = sph.SPH(db, kernel=kernel, cfl=0.25, compatible_energy=True)
-    for k in range(dim):
-        e = np.eye(dim)[k]
-        hydro.append_boundary(sph.ReflectingBoundary(point=tuple(0.0 * e), normal=tuple(e)))
-        hydro.append_boundary(sph.ReflectingBoundary(point=tuple(e), normal=tuple(-e)))
+    db, hydro = lattice_gas(n, dim, x=x, cfl=0.25, compatible_energy=True)
     integ = sph.integrators.SynchronousRK2(db, [hydro], dt_min=1e-12, dt_max=0.01)
     e0 = total_energy(db)
     _advance(integ, 0.1)

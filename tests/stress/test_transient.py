@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 from _problems import Injector, total_energy, tube, walled_hydro
+from lattices import lattice_gas
 
 import spheral as sph
 from spheral.cli import main
@@ -104,20 +105,8 @@ def _free_lattice(**controls):
     """A 2D lattice of gas at rest without walls: it starts to expand at its edges. Its
     first dt vote comes before any derivative evaluation (the initial Courant vote); the
     midpoint's viscous vote is lower, and does not shrink with dt."""
-    n, dx = 12, 1.0 / 12
-    axes = [(np.arange(n) + 0.5) * dx] * 2
-    x = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
-    kernel = sph.kernels.NBSpline(5, dim=2)
-    nodes = sph.FluidNodeList("gas", n=x.shape[0], dim=2, eos=sph.GammaLawGas(gamma=5 / 3),
-                              n_per_h=1.51, kernel_extent=kernel.kernel_extent)
-    nodes.position.values[...] = x
-    nodes.mass[:] = dx * dx
-    nodes.mass_density[:] = 1.0
-    nodes.specific_thermal_energy[:] = 1.0
-    nodes.H.values[...] = np.eye(2)[None] / (1.51 * dx)
-    db = sph.DataBase([nodes])
-    return sph.integrators.SynchronousRK2(db, [sph.SPH(db, kernel=kernel)], dt_min=1e-12,
-                                          dt_max=1.0, **controls)
+    db, hydro = lattice_gas(12, 2, walls=False)
+    return sph.integrators.SynchronousRK2(db, [hydro], dt_min=1e-12, dt_max=1.0, **controls)
 
 
 def test_dt_check_with_and_without_the_multiplier_in_its_vote():
