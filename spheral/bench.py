@@ -186,7 +186,7 @@ def run_one(scene_name, options, max_seconds=None):
     its errors are those of the time it reached and are not ranked.
     """
     from . import scenes
-    from .cli import build_summary
+    from ._summary import build_summary
     from .controller import Controller
 
     row = {"scene": scene_name, "options": dict(options),
@@ -203,9 +203,9 @@ def run_one(scene_name, options, max_seconds=None):
         ctrl.advance(problem.goal_time)
         s = build_summary(ctrl, problem, scene)
     except Exception as exc:  # a run that fails (its build included) is a result
-        from .cli import _one_line
+        from ._summary import one_line
 
-        row["error"] = _one_line(exc)
+        row["error"] = one_line(exc)
         return row
     c = s["counters"]
     stopped = getattr(ctrl, "stopped", None)
@@ -449,16 +449,16 @@ def machine():
 def write_results(rows, cases, out, plots=True, suite_name=None):
     """Write ``bench.json``, ``ranking.txt`` and (with matplotlib) the plots into ``out``;
     returns ``{"json": path, "ranking": path, "plots": [paths], "plot_error": str|None}``."""
-    from .cli import _finite, write_summary
+    from ._summary import finite, write_summary
 
     os.makedirs(out, exist_ok=True)
-    from .cli import _version
+    from ._version import __version__
 
-    doc = {"suite": suite_name, "spheral_version": _version(), "machine": machine(),
+    doc = {"suite": suite_name, "spheral_version": __version__, "machine": machine(),
            "cases": [{"label": c.label, "scene": c.scene, "options": c.options,
                       "field": c.field, "targets": list(c.targets)} for c in cases],
            "runs": rows}
-    paths = {"json": write_summary(os.path.join(out, "bench.json"), _finite(doc)),
+    paths = {"json": write_summary(os.path.join(out, "bench.json"), finite(doc)),
              "plots": [], "plot_error": None}
     text = ranking_text(rows, cases)
     paths["ranking"] = os.path.join(out, "ranking.txt")

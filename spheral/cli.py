@@ -23,7 +23,6 @@ the traceback), 2 bad usage (unknown scene, option or value), 3 stopped on reque
 """
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -31,6 +30,8 @@ import traceback
 
 from ._run_guard import (EXIT_STOPPED, StopRequests, UsageError, clear_old_run, prepare_out,
                          wall_budget, write_failed_state)
+from ._summary import build_summary, write_summary
+from ._summary import one_line as _one_line
 
 __all__ = ["main", "write_summary", "run_problem"]
 
@@ -196,9 +197,7 @@ def main(argv=None):
         return EXIT_FAILURE
 
 
-def _one_line(exc):
-    msg = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
 
 
 def _dispatch(argv):
@@ -431,83 +430,13 @@ def _write_outputs(ctrl, problem, scene, out, plot):
     return files
 
 
-def _finite(obj):
-    """JSON-safe copy: numpy scalars/arrays to Python, NaN/inf to None."""
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {str(k): _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if obj is None or isinstance(obj, (str, int, bool)):
-        return obj
-    return str(obj)
 
 
-def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goal_time=None):
-    """The content of ``summary.json`` (see DESIGN.md: The command line)."""
-    stats = ctrl.run_stats()
-    errors = {}
-    if problem.errors is not None and error is None:
-        errors = problem.errors(problem.db, ctrl.time)
-    spec = scene.spec()
-    spec.pop("text", None)
-    integ = ctrl.integrator
-    counters = {k: v for k, v in stats.items()
-                if k not in ("steps", "cycle", "time", "wall_s", "startup_s", "steps_per_s",
-                             "phase_seconds")}
-    summary = {
-        "scene": scene.name,
-        "status": status,
-        "error": None if error is None else _one_line(error),
-        "options": dict(scene.params),
-        "scene_spec": spec,
-        "spheral_version": _version(),
-        "integrator": type(integ).__name__,
-        "n_nodes": int(problem.db.n_internal),
-        "dimension": problem.db.dim,
-        "goal_time": goal_time if goal_time is not None else problem.goal_time,
-        "time": ctrl.time,
-        "cycle": ctrl.cycle,
-        "steps": stats["steps"],
-        "reached_goal_time": bool(ctrl._done(goal_time if goal_time is not None
-                                             else problem.goal_time)),
-        "wall_s": stats["wall_s"],
-        "startup_s": stats["startup_s"],
-        "steps_per_s": stats["steps_per_s"],
-        "phase_seconds": stats["phase_seconds"],
-        "counters": counters,
-        "errors": errors,
-        # the dt votes of the last selection, and what limited dt: why a run stalled
-        "dt_votes": [{"package": label, "dt": dt, "reason": why}
-                     for label, dt, why in getattr(integ, "last_votes", ())],
-        "dt_limiter": getattr(integ, "dt_limiter", None),
-        "dt_reason": getattr(integ, "dt_reason", None),
-        "conservation": ctrl.conservation(),
-        "info": dict(problem.info or {}),
-        "restarted_from": ctrl.restored_from,
-        "files": files or {},
-    }
-    return _finite(summary)
 
 
-def write_summary(path, summary):
-    """Write ``summary`` as JSON (atomically: temporary file + rename)."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2, sort_keys=False, allow_nan=False)
-        fh.write("\n")
-    os.replace(tmp, path)
-    return path
+
+
+
 
 
 def _print_result(args, summary, out):
