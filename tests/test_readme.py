@@ -38,3 +38,11 @@ def test_ci_runs_the_readme_test_command_verbatim():
     commands = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)[0].splitlines()
     ci = (README.parent / ".ci" / "run").read_text().splitlines()
     assert commands[1] in ci
+
+
+def test_citation_names_this_version():
+    import spheral
+
+    text = (README.parent / "CITATION.cff").read_text()
+    assert f"version: {spheral.__version__}\n" in text
+    assert "Spheral" in text and "Owen" in text
