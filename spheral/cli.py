@@ -427,6 +427,8 @@ def _write_outputs(ctrl, problem, scene, out, plot):
                 "r" if "geometry" in problem.info or (problem.db.dim or 1) > 1 else "x"))
     files["restarts"] = list(ctrl.restart_files)
     files["snapshots"] = [f for f in ctrl.snapshot_files if f != files["final_state"]]
+    if files["snapshots"] and os.path.exists(ctrl.series_file):
+        files["series"] = ctrl.series_file          # the snapshots for ParaView / VisIt
     return files
 
 

@@ -195,6 +195,7 @@ class Controller:
         self.metadata = dict(metadata or {})
         self.restart_files = []
         self.snapshot_files = []
+        self._series = []            # (path, time, cycle, description) for series_file
         self.wall_seconds = 0.0
         self._wall_base = 0.0
         self.startup_seconds = 0.0
@@ -358,14 +359,37 @@ class Controller:
             self.write_snapshot()
 
     def write_snapshot(self, path=None, extra=None):
-        """Write an HDF5 snapshot of the current fields; returns the path."""
+        """Write an HDF5 snapshot of the current fields; returns the path.
+
+        Without ``path`` the snapshot is one of the run's series,
+        ``<snapshot_base>_cycle<cycle>.h5``, and :attr:`series_file`
+        (``<snapshot_base>.xdmf``, which ParaView and VisIt open as a time series, see
+        :mod:`spheral.io.xdmf`) is rewritten to include it.
+        """
         from .io.snapshot import write_snapshot
 
+        series = path is None
         path = path or f"{self.snapshot_base}_cycle{self.cycle:06d}.h5"
+        arrays = lists = None
+        if series:
+            from .io.xdmf import xdmf_arrays
+
+            arrays, lists = xdmf_arrays(self.db)
         written = write_snapshot(path, self.db, time=self.time, cycle=self.cycle,
-                                 packages=self.packages, extra=extra, metadata=self.metadata)
+                                 packages=self.packages, extra=extra, metadata=self.metadata,
+                                 for_series=arrays)
         self.snapshot_files.append(written)
+        if series:
+            from .io.xdmf import write_series
+
+            self._series.append((written, self.time, self.cycle, lists))
+            write_series(self.series_file, self._series)
         return written
+
+    @property
+    def series_file(self):
+        """The XDMF time series of the snapshots written every ``snapshot_step`` cycles."""
+        return f"{self.snapshot_base}.xdmf"
 
     # -- history ---------------------------------------------------------------------------
     def _record(self):

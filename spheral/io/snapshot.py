@@ -11,7 +11,8 @@ Layout
 ``spheral_version``, ``time``, ``cycle``, ``dim``, ``node_lists`` (JSON list, the order),
 ``metadata`` (JSON) and ``digest``. ``/node_lists/<name>/<field>`` datasets of shape
 ``(n_internal, *value_shape)``; ``/packages/<label>/<name>`` datasets (a FieldList entry
-becomes a group with one dataset per node list); ``/extra/<name>`` datasets. Names are
+becomes a group with one dataset per node list); ``/extra/<name>`` datasets; in snapshots
+written for a time series, ``/xdmf`` (see :mod:`spheral.io.xdmf`). Names are
 percent-encoded as in :mod:`spheral.io.restart`.
 """
 
@@ -31,7 +32,8 @@ SNAPSHOT_FORMAT = "spheral-snapshot"
 SNAPSHOT_VERSION = 1
 
 
-def write_snapshot(path, db, time=0.0, cycle=0, packages=(), extra=None, metadata=None):
+def write_snapshot(path, db, time=0.0, cycle=0, packages=(), extra=None, metadata=None,
+                   for_series=None):
     """Write the fields of ``db`` (and of ``packages``) to an HDF5 file, atomically.
 
     Parameters
@@ -47,6 +49,9 @@ def write_snapshot(path, db, time=0.0, cycle=0, packages=(), extra=None, metadat
         Further arrays (e.g. the analytic solution) written under ``/extra``.
     metadata : mapping, optional
         JSON-serialisable facts (scene, options, ...).
+    for_series : dict, optional
+        The arrays of :func:`spheral.io.xdmf.xdmf_arrays`, written under ``/xdmf`` for the
+        XDMF time series.
 
     Returns
     -------
@@ -91,6 +96,14 @@ def write_snapshot(path, db, time=0.0, cycle=0, packages=(), extra=None, metadat
                     g.set(encode_name(name), value)
                 except TypeError:
                     continue  # not numeric: nothing a reader could use
+    if for_series:
+        from .xdmf import XDMF_GROUP
+
+        xg = root.group(XDMF_GROUP)
+        for index, arrays in for_series.items():
+            sub = xg.group(index)
+            for name, value in arrays.items():
+                sub.set(name, value)
     if extra:
         ex = root.group("extra")
         for name, value in extra.items():

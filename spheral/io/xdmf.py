@@ -1,0 +1,132 @@
+"""XDMF time series over the HDF5 snapshots, for ParaView and VisIt.
+
+A run's snapshots become one time series that ParaView and VisIt open directly: an XDMF
+file (``<snapshot base>.xdmf``) describing, for each snapshot, one grid of points per node
+list with every node-list field as a point attribute, its data read from the snapshot's
+own HDF5 file. XDMF was chosen because both readers take it, it adds no dependency, and it
+describes data in place instead of copying it into another format.
+
+The readers want points and vectors in 3D and tensors as 3 x 3: a snapshot written for the
+series holds, under ``/xdmf/<list index>/``, its positions, vectors and rank-2 tensors
+padded with zeros to 3D, and its scalars, under names that any XDMF reader parses
+(``position``, ``f0``, ``f1``, ...; the attribute carries the field's own name). Fields of
+any other shape are left out of the series (they stay in the snapshot).
+
+Opening: ParaView, File > Open, choose the ``.xdmf`` file and the "Xdmf3ReaderS" (or
+"XDMF Reader") reader; VisIt, File > Open, the ``.xdmf`` file.
+"""
+
+import os
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+__all__ = ["XDMF_GROUP", "xdmf_arrays", "write_series"]
+
+#: The group of a snapshot that holds the series' arrays.
+XDMF_GROUP = "xdmf"
+
+
+def _padded(values, dim):
+    """``(kind, array)`` of a field's internal values for the readers, or None."""
+    a = np.asarray(values)
+    if a.dtype.kind not in "fiu":
+        return None
+    n = a.shape[0]
+    shape = a.shape[1:]
+    if shape == ():
+        return "Scalar", a
+    if shape == (dim,):
+        out = np.zeros((n, 3), dtype=a.dtype)
+        out[:, :dim] = a
+        return "Vector", out
+    if shape == (dim, dim):
+        out = np.zeros((n, 3, 3), dtype=a.dtype)
+        out[:, :dim, :dim] = a
+        return "Tensor", out.reshape(n, 9)
+    return None
+
+
+def xdmf_arrays(db):
+    """The arrays a snapshot holds for the series, and their description.
+
+    Returns
+    -------
+    arrays : dict
+        ``{list index (str): {array name: ndarray}}``, for ``/xdmf``.
+    lists : list
+        One ``(node list name, n_internal, [(field name, kind, array name, shape,
+        number type), ...])`` per node list with nodes; kind is Scalar, Vector or Tensor.
+    """
+    arrays, lists = {}, []
+    dim = int(db.dim or 0)
+    for i, nl in enumerate(db.node_lists):
+        n = nl.n_internal
+        if n == 0 or dim == 0:
+            continue
+        mine, described = {}, []
+        x = np.zeros((n, 3))
+        x[:, :dim] = nl.position.values
+        mine["position"] = x
+        for k, (name, field) in enumerate(sorted(nl.fields.items())):
+            if name == "position":
+                continue
+            got = _padded(field.values, dim)
+            if got is None:
+                continue
+            kind, a = got
+            key = f"f{k}"
+            mine[key] = a
+            number = "Float" if a.dtype.kind == "f" else "Int"
+            described.append((name, kind, key, a.shape, (number, a.dtype.itemsize)))
+        arrays[str(i)] = mine
+        lists.append((nl.name, n, str(i), described))
+    return arrays, lists
+
+
+def _item(parent, shape, number, path):
+    d = ET.SubElement(parent, "DataItem", Dimensions=" ".join(str(s) for s in shape),
+                      NumberType=number[0], Precision=str(number[1]), Format="HDF")
+    d.text = path
+    return d
+
+
+def write_series(path, entries):
+    """Write the XDMF time series ``path`` (atomically).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.xdmf`` file.
+    entries : iterable of (snapshot path, time, cycle, lists)
+        One per snapshot, in time order; ``lists`` as returned by :func:`xdmf_arrays`.
+        Snapshot paths are written relative to the directory of ``path``.
+    """
+    path = os.fspath(path)
+    base = os.path.dirname(os.path.abspath(path))
+    root = ET.Element("Xdmf", Version="3.0")
+    domain = ET.SubElement(root, "Domain")
+    series = ET.SubElement(domain, "Grid", Name="spheral", GridType="Collection",
+                           CollectionType="Temporal")
+    for snap, time, cycle, lists in entries:
+        rel = os.path.relpath(os.path.abspath(snap), base).replace(os.sep, "/")
+        step = ET.SubElement(series, "Grid", Name=f"cycle {cycle}", GridType="Collection",
+                             CollectionType="Spatial")
+        ET.SubElement(step, "Time", Value=repr(float(time)))
+        for name, n, index, fields in lists:
+            grid = ET.SubElement(step, "Grid", Name=name, GridType="Uniform")
+            ET.SubElement(grid, "Topology", TopologyType="Polyvertex",
+                          NumberOfElements=str(n), NodesPerElement="1")
+            geometry = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
+            _item(geometry, (n, 3), ("Float", 8), f"{rel}:/{XDMF_GROUP}/{index}/position")
+            for field, kind, key, shape, number in fields:
+                attribute = ET.SubElement(grid, "Attribute", Name=field, AttributeType=kind,
+                                          Center="Node")
+                _item(attribute, shape, number, f"{rel}:/{XDMF_GROUP}/{index}/{key}")
+    ET.indent(root)
+    text = '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+    return path
