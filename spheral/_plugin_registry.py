@@ -318,6 +318,13 @@ class PluginRegistry:
             if not cands:
                 raise self._not_found(group, name)
             host = [c for c in cands if c.builtin]
+            if len(host) > 1 and len({c.value for c in host}) == 1:
+                # the host's entry point recorded twice (a leftover record of the old
+                # distribution name beside pyspheral's): one object, so take the current
+                keep = min(host, key=lambda c: canonical_distribution_name(c.distribution)
+                           != CORE_DISTRIBUTION)
+                cands = [c for c in cands if not c.builtin or c is keep]
+                host = [keep]
             if len(cands) > 1 and len(host) == 1:
                 others = [c for c in cands if not c.builtin]
                 import warnings
@@ -353,7 +360,7 @@ class PluginRegistry:
                 # anything a plugin's import does, SystemExit included, is its failure,
                 # not the host's
                 fix = (f"fix or uninstall {cand.distribution!r}"
-                       if not cand.builtin else "reinstall spheral")
+                       if not cand.builtin else f"reinstall {CORE_DISTRIBUTION}")
                 raise _entry_point_error(
                     cand, f"failed to import: {type(exc).__name__}: {exc}. Other plugins are "
                           f"unaffected; {fix}, or set {AUTOLOAD_ENV}=1 to use only spheral's "

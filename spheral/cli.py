@@ -336,12 +336,13 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     outputs = dict(problem.outputs or {})
     restart_every = args.restart_every if args.restart_every is not None else meta.get(
         "restart_every", outputs.get("restart_every", 0))
-    snapshot_every = args.snapshot_every if args.snapshot_every is not None else outputs.get(
-        "snapshot_every", 0)
+    snapshot_every = args.snapshot_every if args.snapshot_every is not None else meta.get(
+        "snapshot_every", outputs.get("snapshot_every", 0))
     plot = (not args.no_plot) and bool(meta.get("plot", outputs.get("plot", True)))
     name = _safe(scene.name)
     metadata = {"scene": scene.spec(), "goal_time": goal, "out": out, "plot": plot,
-                "restart_every": restart_every or 0, "argv": list(argv)}
+                "restart_every": restart_every or 0, "snapshot_every": snapshot_every or 0,
+                "argv": list(argv)}
     integ = problem.integrator
     _say(args, f"spheral {_version()}: scene {scene.name!r} {_fmt_params(scene.params)}, "
                f"{integ.db.n_internal} nodes, {type(integ).__name__}, goal t={goal:g}"

@@ -195,7 +195,7 @@ class Controller:
         self.metadata = dict(metadata or {})
         self.restart_files = []
         self.snapshot_files = []
-        self._series = []            # (path, time, cycle, description) for series_file
+        self._series = None          # (path, time, cycle, description) for series_file
         self.wall_seconds = 0.0
         self._wall_base = 0.0
         self.startup_seconds = 0.0
@@ -368,8 +368,11 @@ class Controller:
         """
         from .io.snapshot import write_snapshot
 
+        from . import parallel
+        from .io.restart import rank_path
+
         series = path is None
-        path = path or f"{self.snapshot_base}_cycle{self.cycle:06d}.h5"
+        path = path or rank_path(f"{self.snapshot_base}_cycle{self.cycle:06d}.h5")
         arrays = lists = None
         if series:
             from .io.xdmf import xdmf_arrays
@@ -379,12 +382,20 @@ class Controller:
                                  packages=self.packages, extra=extra, metadata=self.metadata,
                                  for_series=arrays)
         self.snapshot_files.append(written)
-        if series:
-            from .io.xdmf import write_series
-
-            self._series.append((written, self.time, self.cycle, lists))
-            write_series(self.series_file, self._series)
+        if series and parallel.rank == 0:
+            self._write_series(os.path.abspath(written), lists)
         return written
+
+    def _write_series(self, written, lists):
+        from .io.xdmf import read_series, write_series
+
+        if self._series is None:
+            # a run continued from a restart keeps the series it had up to this cycle
+            self._series = [e for e in read_series(self.series_file)
+                            if e[2] < self.cycle and os.path.exists(e[0])]
+        self._series = [e for e in self._series if e[0] != written]
+        self._series.append((written, self.time, self.cycle, lists))
+        write_series(self.series_file, self._series)
 
     @property
     def series_file(self):

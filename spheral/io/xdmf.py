@@ -17,11 +17,14 @@ Opening: ParaView, File > Open, choose the ``.xdmf`` file and the "Xdmf3ReaderS"
 """
 
 import os
+import tempfile
 import xml.etree.ElementTree as ET
 
 import numpy as np
 
-__all__ = ["XDMF_GROUP", "xdmf_arrays", "write_series"]
+__all__ = ["XDMF_GROUP", "xdmf_arrays", "write_series", "read_series"]
+
+_NUMBER = {"f": "Float", "i": "Int", "u": "UInt"}
 
 #: The group of a snapshot that holds the series' arrays.
 XDMF_GROUP = "xdmf"
@@ -77,8 +80,8 @@ def xdmf_arrays(db):
             kind, a = got
             key = f"f{k}"
             mine[key] = a
-            number = "Float" if a.dtype.kind == "f" else "Int"
-            described.append((name, kind, key, a.shape, (number, a.dtype.itemsize)))
+            described.append((name, kind, key, a.shape, (_NUMBER[a.dtype.kind],
+                                                          a.dtype.itemsize)))
         arrays[str(i)] = mine
         lists.append((nl.name, n, str(i), described))
     return arrays, lists
@@ -125,8 +128,47 @@ def write_series(path, entries):
                 _item(attribute, shape, number, f"{rel}:/{XDMF_GROUP}/{index}/{key}")
     ET.indent(root)
     text = '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    # atomically, through a hidden temporary file that an interrupted run's clean-up finds
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
+                               dir=base)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
     return path
+
+
+def read_series(path):
+    """The entries of the series ``path`` (as :func:`write_series` takes them), with the
+    snapshot paths made absolute; ``[]`` if the file does not exist."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        return []
+    base = os.path.dirname(os.path.abspath(path))
+    entries = []
+    for step in ET.parse(path).getroot().iterfind("Domain/Grid/Grid"):
+        cycle = int(step.get("Name").split()[-1])
+        time = float(step.find("Time").get("Value"))
+        lists, snap = [], None
+        for grid in step.iterfind("Grid"):
+            n = int(grid.find("Topology").get("NumberOfElements"))
+            ref = grid.find("Geometry/DataItem").text.strip()
+            snap, dataset = ref.rsplit(":", 1)
+            index = dataset.split("/")[2]
+            fields = []
+            for a in grid.iterfind("Attribute"):
+                item = a.find("DataItem")
+                key = item.text.strip().rsplit("/", 1)[1]
+                shape = tuple(int(s) for s in item.get("Dimensions").split())
+                fields.append((a.get("Name"), a.get("AttributeType"), key, shape,
+                               (item.get("NumberType"), int(item.get("Precision")))))
+            lists.append((grid.get("Name"), n, index, fields))
+        if snap is not None:
+            entries.append((os.path.join(base, snap), time, cycle, lists))
+    return entries

@@ -73,3 +73,30 @@ def test_series_skips_empty_lists_and_fields_readers_cannot_show():
     names = [f[0] for f in lists[0][3]]
     assert "odd shape" not in names and "mass density" in names
     assert set(arrays) == {"0"} and arrays["0"]["position"].shape == (3, 3)
+
+
+def test_a_restarted_run_continues_the_series(tmp_path, capsys):
+    out = tmp_path / "run"
+    common = ["--snapshot-every", "2", "--no-plot", "--quiet"]
+    code = main(["run", "noh", "--set", "n=16", "--set", "goal_time=0.05", "--restart-every",
+                 "4", "--max-steps", "7", "--out", str(out), *common])
+    assert code == 0, capsys.readouterr().err
+    series = out / "snapshots" / "noh.xdmf"
+
+    def cycles():
+        steps = ET.parse(series).getroot().find("Domain/Grid").findall("Grid")
+        return [int(g.get("Name").split()[-1]) for g in steps]
+
+    assert cycles() == [2, 4, 6]
+    # continue from cycle 4: the snapshots before it stay, the later ones are made again,
+    # and --snapshot-every is remembered
+    code = main(["restart", str(out / "restart" / "noh_cycle000004.h5"), "--no-plot",
+                 "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    got = cycles()
+    assert got[:3] == [2, 4, 6] and len(got) > 3 and got == sorted(set(got))
+    summary = json.loads((out / "summary.json").read_text())
+    assert Path(summary["files"]["series"]) == series
+    for step in ET.parse(series).getroot().find("Domain/Grid").findall("Grid"):
+        item = step.find("Grid/Geometry/DataItem")
+        assert (series.parent / item.text.strip().split(":", 1)[0]).exists()

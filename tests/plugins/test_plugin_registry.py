@@ -342,3 +342,15 @@ class BrokenIntegrator(ForwardEuler):
     with pytest.raises(SceneError, match=r"integrator 'BrokenIntegrator' \(entry point "
                        r"'BrokenIntegrator'.*'broken-plugins' 0.3\)\) raised KeyError"):
         make_integrator("BrokenIntegrator", db, [])
+
+
+def test_a_leftover_record_of_the_old_distribution_name_does_not_hide_the_builtins(fake_site):
+    """pip keeps the record of a distribution installed under the old name ``spheral``
+    beside ``pyspheral``: both provide the package and list the same entry points. That is
+    one object, not a clash."""
+    from spheral.scenes.sod import Sod
+
+    fake_site.add_distribution("spheral", "0.1.0", {SCENES: {"sod": "spheral.scenes.sod:Sod"}})
+    (fake_site.root / "spheral-0.1.0.dist-info" / "top_level.txt").write_text("spheral\n")
+    plugins.refresh()
+    assert plugins.load(SCENES, "sod") is Sod
