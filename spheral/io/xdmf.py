@@ -6,11 +6,14 @@ list with every node-list field as a point attribute, its data read from the sna
 own HDF5 file. XDMF was chosen because both readers take it, it adds no dependency, and it
 describes data in place instead of copying it into another format.
 
-The readers want points and vectors in 3D and tensors as 3 x 3: a snapshot written for the
-series holds, under ``/xdmf/<list index>/``, its positions, vectors and rank-2 tensors
-padded with zeros to 3D, and its scalars, under names that any XDMF reader parses
-(``position``, ``f0``, ``f1``, ...; the attribute carries the field's own name). Fields of
-any other shape are left out of the series (they stay in the snapshot).
+The readers want points and vectors in 3D and tensors as 3 x 3. Data already in that
+shape is referenced where the snapshot keeps it (``/node_lists/<list>/<field>``): the
+scalars, and in 3D the positions and vectors. What needs padding with zeros (positions and
+vectors in 1D and 2D, rank-2 tensors, flattened to 9 components) is written for the series
+under ``/xdmf/<list index>/`` (``position``, ``f0``, ``f1``, ...; the attribute carries the
+field's own name), as is a field whose path an XDMF reader could misread (a ``:`` in its
+name, or surrounding blanks). Fields of any other shape are left out of the series (they
+stay in the snapshot).
 
 Opening: ParaView, File > Open, choose the ``.xdmf`` file and the "Xdmf3ReaderS" (or
 "XDMF Reader") reader; VisIt, File > Open, the ``.xdmf`` file.
@@ -30,24 +33,31 @@ _NUMBER = {"f": "Float", "i": "Int", "u": "UInt"}
 XDMF_GROUP = "xdmf"
 
 
-def _padded(values, dim):
-    """``(kind, array)`` of a field's internal values for the readers, or None."""
+def _for_readers(values, dim):
+    """``(kind, array, in place)`` of a field's internal values for the readers (in place:
+    already their shape), or None for a field they cannot show."""
     a = np.asarray(values)
-    if a.dtype.kind not in "fiu":
+    if a.dtype.kind not in _NUMBER:
         return None
     n = a.shape[0]
     shape = a.shape[1:]
     if shape == ():
-        return "Scalar", a
+        return "Scalar", a, True
     if shape == (dim,):
+        if dim == 3:
+            return "Vector", a, True
         out = np.zeros((n, 3), dtype=a.dtype)
         out[:, :dim] = a
-        return "Vector", out
+        return "Vector", out, False
     if shape == (dim, dim):
         out = np.zeros((n, 3, 3), dtype=a.dtype)
         out[:, :dim, :dim] = a
-        return "Tensor", out.reshape(n, 9)
+        return "Tensor", out.reshape(n, 9), False
     return None
+
+
+def _readable(path):
+    return ":" not in path and path == path.strip()
 
 
 def xdmf_arrays(db):
@@ -56,34 +66,39 @@ def xdmf_arrays(db):
     Returns
     -------
     arrays : dict
-        ``{list index (str): {array name: ndarray}}``, for ``/xdmf``.
+        ``{list index (str): {array name: ndarray}}``, for ``/xdmf``: what the snapshot
+        does not already hold in the readers' shape.
     lists : list
-        One ``(node list name, n_internal, [(field name, kind, array name, shape,
-        number type), ...])`` per node list with nodes; kind is Scalar, Vector or Tensor.
+        One ``(node list name, n_internal, position dataset, [(field name, kind, dataset,
+        shape, number type), ...])`` per node list with nodes; datasets are paths in the
+        snapshot, kind is Scalar, Vector or Tensor.
     """
+    from ._tree import encode_name
+
     arrays, lists = {}, []
     dim = int(db.dim or 0)
     for i, nl in enumerate(db.node_lists):
         n = nl.n_internal
         if n == 0 or dim == 0:
             continue
-        mine, described = {}, []
-        x = np.zeros((n, 3))
-        x[:, :dim] = nl.position.values
-        mine["position"] = x
+        mine, described, refs = {}, [], {}
         for k, (name, field) in enumerate(sorted(nl.fields.items())):
-            if name == "position":
-                continue
-            got = _padded(field.values, dim)
+            got = _for_readers(field.values, dim)
             if got is None:
                 continue
-            kind, a = got
-            key = f"f{k}"
-            mine[key] = a
-            described.append((name, kind, key, a.shape, (_NUMBER[a.dtype.kind],
-                                                          a.dtype.itemsize)))
-        arrays[str(i)] = mine
-        lists.append((nl.name, n, str(i), described))
+            kind, a, in_place = got
+            key = "position" if name == "position" else f"f{k}"
+            ref = f"/node_lists/{encode_name(nl.name)}/{encode_name(name)}"
+            if not (in_place and _readable(ref)):
+                mine[key] = a
+                ref = f"/{XDMF_GROUP}/{i}/{key}"
+            refs[name] = ref
+            if name != "position":
+                described.append((name, kind, ref, a.shape,
+                                  (_NUMBER[a.dtype.kind], a.dtype.itemsize)))
+        if mine:
+            arrays[str(i)] = mine
+        lists.append((nl.name, n, refs["position"], described))
     return arrays, lists
 
 
@@ -116,16 +131,16 @@ def write_series(path, entries):
         step = ET.SubElement(series, "Grid", Name=f"cycle {cycle}", GridType="Collection",
                              CollectionType="Spatial")
         ET.SubElement(step, "Time", Value=repr(float(time)))
-        for name, n, index, fields in lists:
+        for name, n, position, fields in lists:
             grid = ET.SubElement(step, "Grid", Name=name, GridType="Uniform")
             ET.SubElement(grid, "Topology", TopologyType="Polyvertex",
                           NumberOfElements=str(n), NodesPerElement="1")
             geometry = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
-            _item(geometry, (n, 3), ("Float", 8), f"{rel}:/{XDMF_GROUP}/{index}/position")
-            for field, kind, key, shape, number in fields:
+            _item(geometry, (n, 3), ("Float", 8), f"{rel}:{position}")
+            for field, kind, dataset, shape, number in fields:
                 attribute = ET.SubElement(grid, "Attribute", Name=field, AttributeType=kind,
                                           Center="Node")
-                _item(attribute, shape, number, f"{rel}:/{XDMF_GROUP}/{index}/{key}")
+                _item(attribute, shape, number, f"{rel}:{dataset}")
     ET.indent(root)
     text = '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
     # atomically, through a hidden temporary file that an interrupted run's clean-up finds
@@ -158,17 +173,15 @@ def read_series(path):
         lists, snap = [], None
         for grid in step.iterfind("Grid"):
             n = int(grid.find("Topology").get("NumberOfElements"))
-            ref = grid.find("Geometry/DataItem").text.strip()
-            snap, dataset = ref.rsplit(":", 1)
-            index = dataset.split("/")[2]
+            snap, position = grid.find("Geometry/DataItem").text.strip().rsplit(":", 1)
             fields = []
             for a in grid.iterfind("Attribute"):
                 item = a.find("DataItem")
-                key = item.text.strip().rsplit("/", 1)[1]
+                dataset = item.text.strip().rsplit(":", 1)[1]
                 shape = tuple(int(s) for s in item.get("Dimensions").split())
-                fields.append((a.get("Name"), a.get("AttributeType"), key, shape,
+                fields.append((a.get("Name"), a.get("AttributeType"), dataset, shape,
                                (item.get("NumberType"), int(item.get("Precision")))))
-            lists.append((grid.get("Name"), n, index, fields))
+            lists.append((grid.get("Name"), n, position, fields))
         if snap is not None:
             entries.append((os.path.join(base, snap), time, cycle, lists))
     return entries

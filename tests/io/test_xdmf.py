@@ -53,6 +53,9 @@ def test_cli_snapshots_make_a_time_series(tmp_path, capsys, geometry, dim):
     assert attributes["H"].get("AttributeType") == "Tensor"
     np.testing.assert_array_equal(_resolve(series, attributes["mass density"].find("DataItem")),
                                   gas["mass density"])
+    # scalars are read where the snapshot keeps them; padded data has its own copy
+    assert ":/node_lists/gas/mass density" in attributes["mass density"].find("DataItem").text
+    assert ":/xdmf/0/" in attributes["velocity"].find("DataItem").text
     v = _resolve(series, attributes["velocity"].find("DataItem"))
     np.testing.assert_array_equal(v[:, :dim], gas["velocity"])
     H = _resolve(series, attributes["H"].find("DataItem")).reshape(n, 3, 3)
@@ -100,3 +103,16 @@ def test_a_restarted_run_continues_the_series(tmp_path, capsys):
     for step in ET.parse(series).getroot().find("Domain/Grid").findall("Grid"):
         item = step.find("Grid/Geometry/DataItem")
         assert (series.parent / item.text.strip().split(":", 1)[0]).exists()
+
+
+def test_in_3d_only_tensors_and_awkward_names_are_copied():
+    gas = sph.FluidNodeList("gas", n=4, dim=3)
+    odd = sph.FluidNodeList("a:b", n=2, dim=3)
+    arrays, lists = xdmf_arrays(sph.DataBase([gas, odd]))
+    (name, n, position, fields), (oname, _, oposition, ofields) = lists
+    assert position == "/node_lists/gas/position" and set(arrays["0"]) == {
+        key for f in fields if f[1] == "Tensor" for key in [f[2].rsplit("/", 1)[1]]}
+    assert all(f[2].startswith("/node_lists/") for f in fields if f[1] != "Tensor")
+    # a ':' in the node list's name would split the reader's "file:path": copied
+    assert oposition == "/xdmf/1/position"
+    assert all(f[2].startswith("/xdmf/1/") for f in ofields)
