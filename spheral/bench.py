@@ -211,8 +211,9 @@ def run_one(scene_name, options, max_seconds=None):
     stopped = getattr(ctrl, "stopped", None)
     if stopped:
         row["error"] = f"stopped at t={s['time']:.6g} of {problem.goal_time:.6g}: {stopped}"
-    row.update(status="stopped" if stopped else "ok", integrator=s["integrator"], n=scene.params.get("n"),
-               cfl=scene.params.get("cfl"), nodes=s["n_nodes"], dimension=s["dimension"],
+    row.update(status="stopped" if stopped else "ok", integrator=s["integrator"],
+               n=scene.params.get("n"), cfl=scene.params.get("cfl"), nodes=s["n_nodes"],
+               dimension=s["dimension"],
                wall_s=s["wall_s"], steps=s["steps"],
                rejected_steps=c.get("rejected_steps", 0),
                derivative_evaluations=c.get("derivative_evaluations", 0),
@@ -448,19 +449,19 @@ def machine():
 
 def write_results(rows, cases, out, plots=True, suite_name=None):
     """Write ``bench.json``, ``ranking.txt`` and (with matplotlib) the plots into ``out``;
-    returns ``{"json": path, "ranking": path, "plots": [paths], "plot_error": str|None}``."""
+    returns ``{"json": path, "ranking": path, "ranking_text": str, "plots": [paths],
+    "plot_error": str|None}``."""
     from ._summary import finite, write_summary
-
-    os.makedirs(out, exist_ok=True)
     from ._version import __version__
 
+    os.makedirs(out, exist_ok=True)
     doc = {"suite": suite_name, "spheral_version": __version__, "machine": machine(),
            "cases": [{"label": c.label, "scene": c.scene, "options": c.options,
                       "field": c.field, "targets": list(c.targets)} for c in cases],
            "runs": rows}
     paths = {"json": write_summary(os.path.join(out, "bench.json"), finite(doc)),
              "plots": [], "plot_error": None}
-    text = ranking_text(rows, cases)
+    text = paths["ranking_text"] = ranking_text(rows, cases)
     paths["ranking"] = os.path.join(out, "ranking.txt")
     with open(paths["ranking"], "w", encoding="utf-8") as fh:
         fh.write(text)

@@ -560,7 +560,8 @@ def _cmd_plugins(args):
 # ---------------------------------------------------------------------------------------
 
 def _bench_cases(args):
-    """The cases ``spheral bench`` runs, from the suite and ``--scenes``."""
+    """The cases ``spheral bench`` runs, from the suite and ``--scenes``, and the
+    ``--integrators`` names (None: each case's own)."""
     import dataclasses
 
     from . import bench, scenes
@@ -593,16 +594,15 @@ def _bench_cases(args):
                              f"it takes {list(choices)}")
     if args.target_error is not None:
         cases = tuple(dataclasses.replace(c, targets=(args.target_error,)) for c in cases)
-    return cases
+    return cases, wanted or None
 
 
 def _cmd_bench(args):
     """Run the work-precision suite (or the chosen part of it) and write its results."""
     from . import bench
 
-    cases = _bench_cases(args)
+    cases, integrators = _bench_cases(args)
     out = prepare_out(args.out)
-    integrators = [s for s in (args.integrators or "").split(",") if s] or None
     name = "quick" if args.quick else "full"
     budget = bench.BUDGETS[name] if args.max_run_seconds is None else args.max_run_seconds
     rows = []
@@ -614,8 +614,7 @@ def _cmd_bench(args):
         # what was measured is written even when the benchmark is interrupted
         paths = bench.write_results(rows, cases, out, plots=not args.no_plot, suite_name=name)
     print()
-    with open(paths["ranking"], encoding="utf-8") as fh:
-        print(fh.read(), end="")
+    print(paths["ranking_text"], end="")
     print(f"wrote {paths['json']}, {paths['ranking']}"
           + (f" and {len(paths['plots'])} plots" if paths["plots"] else ""))
     if paths["plot_error"]:
