@@ -366,10 +366,9 @@ class Controller:
         (``<snapshot_base>.xdmf``, which ParaView and VisIt open as a time series, see
         :mod:`spheral.io.xdmf`) is rewritten to include it.
         """
-        from .io.snapshot import write_snapshot
-
         from . import parallel
         from .io.restart import rank_path
+        from .io.snapshot import write_snapshot
 
         series = path is None
         path = path or rank_path(f"{self.snapshot_base}_cycle{self.cycle:06d}.h5")

@@ -251,9 +251,12 @@ class Sedov(Scene):
         # the part of the blast inside the simulated half line / quadrant / octant
         E_sim = p["E"] / 2.0 ** dim
         eta = np.linalg.norm(x, axis=1) / (n_per_h * dx)
-        with np.errstate(over="ignore"):
-            arg = eta / p["spike_scale"] if p["spike_scale"] > 0 else np.full_like(eta, np.inf)
-        w = kernel.w(arg) if np.all(np.isfinite(arg)) else np.zeros_like(eta)
+        w = np.zeros_like(eta)
+        if p["spike_scale"] > 0.0:
+            with np.errstate(over="ignore"):
+                arg = eta / p["spike_scale"]
+            if np.all(np.isfinite(arg)):
+                w = kernel.w(arg)
         if not w.sum() > 0.0:
             # a spike narrower than the nearest node: the energy goes into that node (its
             # images through the walls take the rest of the whole flow's blast)
