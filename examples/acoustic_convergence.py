@@ -1,4 +1,8 @@
-"""Convergence of SPH on a linear sound wave: the error falls as the square of the spacing.
+"""
+Convergence on a sound wave
+===========================
+
+Convergence of SPH on a linear sound wave: the error falls as the square of the spacing.
 
 A right-moving sound wave of relative amplitude 1e-6 (one wavelength in the periodic box
 [0, 1], sound speed 1) runs once around the box; the exact solution is the initial wave
@@ -11,7 +15,7 @@ What to expect: L1 errors of order 1e-7 at n = 32 falling by about 3.5x per doub
 observed orders of about 1.8 to 1.9, approaching 2 (a second-order method on a smooth problem); the
 four runs take a few seconds together.
 
-Run:  python examples/acoustic_convergence.py [n0 [levels]]
+Run: ``python examples/acoustic_convergence.py [n0 [levels]]``
 Writes acoustic_convergence.png (error against n, with a slope-2 guide).
 """
 

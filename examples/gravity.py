@@ -1,4 +1,8 @@
-"""Plugin physics: projectiles under constant gravity, with a package found by its name.
+"""
+Plugin physics: constant gravity
+================================
+
+Plugin physics: projectiles under constant gravity, with a package found by its name.
 
 The ``ConstantGravity`` package is not part of spheral: it comes from the separate
 ``spheral-gravity`` distribution (``pip install plugins/spheral-gravity``), which declares
@@ -14,7 +18,7 @@ What to expect: with the second-order SynchronousRK2 the positions match the par
 round-off (the exact solution is quadratic in t), and the kinetic plus potential energy is
 constant.
 
-Run:  python examples/gravity.py
+Run: ``python examples/gravity.py``
 """
 
 import numpy as np

@@ -1,4 +1,8 @@
-"""Noh's implosion: cold gas streaming into a wall, with the built-in ``noh`` scene.
+"""
+Noh's implosion
+===============
+
+Noh's implosion: cold gas streaming into a wall, with the built-in ``noh`` scene.
 
 Gamma-law gas (gamma = 5/3, rho = 1, no pressure) moves at unit speed towards the origin.
 A shock stands off the origin and moves out at (gamma - 1)/2 = 1/3; behind it the gas is at
@@ -11,7 +15,7 @@ near r = 0.2, the post-shock density close to 4 with SPH's wall heating dip near
 an L1 density error (0.05 < r < 0.35) near 0.051 (Spheral's own SPH: 0.0538), dominated by
 the smeared shock.
 
-Run:  python examples/noh.py [planar|cylindrical|spherical] [n]
+Run: ``python examples/noh.py [planar|cylindrical|spherical] [n]``
 Writes noh-<geometry>.png.
 """
 

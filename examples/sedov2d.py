@@ -1,4 +1,8 @@
-"""The cylindrical Sedov-Taylor blast wave in 2D, against the similarity solution.
+"""
+The cylindrical Sedov blast
+===========================
+
+The cylindrical Sedov-Taylor blast wave in 2D, against the similarity solution.
 
 Energy E = 1 is deposited at the origin of a cold (p = 0), uniform (rho = 1) gamma = 1.4
 gas. The blast drives a strong shock whose radius grows as R(t) = (E t^2 / (alpha rho))^(1/4)
@@ -18,7 +22,7 @@ half-maximum shock radius measured from the binned profile comes out near 0.83 r
 than 0.8 (the summed density leads by about one h at this resolution); total energy is
 conserved to round-off.
 
-Run:  python examples/sedov2d.py [n]
+Run: ``python examples/sedov2d.py [n]``
 Writes sedov2d.png.
 """
 

@@ -1,4 +1,8 @@
-"""Sod's shock tube with SPH, compared with the exact Riemann solution.
+"""
+Sod's shock tube
+================
+
+Sod's shock tube with SPH, compared with the exact Riemann solution.
 
 A gamma-law gas (gamma = 1.4) fills [0, 1] between reflecting walls. At t = 0 a diaphragm
 at x = 0.5 separates rho = 1, P = 1 (left) from rho = 0.125, P = 0.1 (right), both at rest.
@@ -10,7 +14,7 @@ What to expect: the profiles follow the exact solution, with the shock and conta
 over a few smoothing lengths; the L1 density error is a few times 1e-3 at n = 400 and
 falls roughly as 1/n. The total energy is conserved to round-off (compatible energy).
 
-Run:  python examples/sod.py [n]     (n nodes on the left half; default 400)
+Run: ``python examples/sod.py [n]`` (n nodes on the left half; default 400)
 Writes sod.png beside the working directory.
 """
 

@@ -155,7 +155,7 @@ class Field:
 
         Returns
         -------
-        ndarray, shape (n_internal + n_ghost, *value_shape)
+        ndarray, shape ``(n_internal + n_ghost, *value_shape)``
         """
         self._zero_pending = False
         return self._data

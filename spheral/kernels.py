@@ -17,10 +17,11 @@ With :math:`\eta = |\mathbf{x}|/h` and shape function :math:`f`,
     \qquad \int_{\mathbb{R}^d} W\, d^d x = 1 ,
 
 so :math:`C_d` (``norm``) makes :math:`S_d \int_0^{\eta_{max}} C_d f(\eta)\,\eta^{d-1}
-d\eta = 1` with :math:`S_1 = 2, S_2 = 2\pi, S_3 = 4\pi`. All constants below are exact
-rationals (times :math:`1/\pi` in 2D and 3D), checked against quadrature in the tests.
+d\eta = 1` with :math:`S_1 = 2, S_2 = 2\pi, S_3 = 4\pi`. The B-spline normalisations
+are those of Price (2012) [4]_. All constants below are exact rationals (times
+:math:`1/\pi` in 2D and 3D), checked against quadrature in the tests.
 
-* B-splines (:class:`NBSpline`, order 3/4/5 = cubic/quartic/quintic) use Schoenberg's
+* B-splines (:class:`NBSpline`, order 3/4/5 = cubic/quartic/quintic) use Schoenberg's [1]_
   centred B-spline :math:`M_{k}` with :math:`k` = order + 1, support
   :math:`\eta_{max} = k/2` (2, 5/2, 3), as Spheral's ``NBSplineKernel``
   (src/Kernel/NBSplineKernel.cc). Deliberate change: Spheral computes the extent with
@@ -33,9 +34,9 @@ rationals (times :math:`1/\pi` in 2D and 3D), checked against quadrature in the 
   spline (extent 2) does at ``n``. In 1D the 1D Wendland functions
   :math:`\psi_{2,1}, \psi_{3,2}, \psi_{4,3}` are used, in 2D and 3D
   :math:`\psi_{3,1}, \psi_{4,2}, \psi_{5,3}`, with the constants of Dehnen & Aly (2012),
-  table 1. Deliberate change: Spheral's C6 kernel uses the 3D polynomial in 1D and its
-  2D/3D constants (78/(14 pi), 1365/(128 pi)) are half the values that normalise it;
-  ours integrate to one.
+  table 1 [3]_ (Wendland's functions [2]_). Deliberate change: Spheral's C6 kernel uses
+  the 3D polynomial in 1D and its 2D/3D constants (78/(14 pi), 1365/(128 pi)) are half
+  the values that normalise it; ours integrate to one.
 
 References
 ----------

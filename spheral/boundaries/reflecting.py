@@ -9,7 +9,7 @@ __all__ = ["ReflectingBoundary"]
 
 
 class ReflectingBoundary(Boundary):
-    """Mirror boundary through the plane ``(x - point) . normal = 0``.
+    """Mirror boundary through the plane ``(x - point) · normal = 0``.
 
     The domain is the side the normal points into. Nodes within reach of the plane get
     mirror-image ghosts on the other side; nodes found behind the plane are mirrored back

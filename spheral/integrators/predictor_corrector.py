@@ -10,11 +10,12 @@ class PredictorCorrector(Integrator):
     """Second-order predictor-corrector (spec: "Concrete Integrators", PredictorCorrector).
 
     1. derivatives at the beginning state, kept as an owned copy ``derivs0``;
-    2. predictor: full Euler update to the end of the step; 3. reject if the dt vote of
-    the predicted state is below ``dt_check_frac * dt``; 4. derivatives at the predicted
-    end state; 5. restore the beginning state, carrying the predicted ghost positions and
-    H across (``copy_ghost_state``); 6. half an update with ``derivs0``, then half with the
-    end derivatives.
+    2. predictor: full Euler update to the end of the step;
+    3. reject if the dt vote of the predicted state is below ``dt_check_frac * dt``;
+    4. derivatives at the predicted end state;
+    5. restore the beginning state, carrying the predicted ghost positions and H across
+       (``copy_ghost_state``);
+    6. half an update with ``derivs0``, then half with the end derivatives.
 
     Parameters
     ----------

@@ -363,7 +363,7 @@ def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
 
 
 class SmoothingScale(Physics):
-    """Smoothing-scale (H) update package.
+    r"""Smoothing-scale (H) update package.
 
     Parameters
     ----------
