@@ -29,7 +29,10 @@ def test_readme_pictures_and_paths_exist():
     assert pictures
     for path in pictures:
         assert (root / path).is_file(), path
-    for path in re.findall(r"`((?:benchmarks|tests|spheral|examples)/[\w./-]+)`", text):
+    # links into the docs and the tree
+    for path in re.findall(r"\]\(((?!https?:)[^)#]+)\)", text):
+        assert (root / path).exists(), path
+    for path in re.findall(r"`((?:benchmarks|tests|spheral|examples|docs)/[\w./-]+)`", text):
         if "<" not in path and "*" not in path:
             assert (root / path).exists(), path
 
