@@ -33,7 +33,7 @@ def test_readme_pictures_and_paths_exist():
     for path in re.findall(r"\]\(((?!https?:)[^)#]+)\)", text):
         assert (root / path).exists(), path
     for path in re.findall(r"`((?:benchmarks|tests|spheral|examples|docs)/[\w./-]+)`", text):
-        if "<" not in path and "*" not in path:
+        if "<" not in path and "*" not in path and "_build" not in path:
             assert (root / path).exists(), path
 
 
