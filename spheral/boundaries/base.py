@@ -115,6 +115,20 @@ class _NodeSets:
         self.extra = {}   # per-ghost arrays a subclass needs (filtered with the ghosts)
         self.set_ghosts(np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
 
+    def replace_ghosts(self, control, ghost, extra):
+        """:meth:`set_ghosts` and the per-ghost arrays ``extra``, unless all three equal
+        what is set: then nothing changes, the ghost epoch included, and plans built on
+        these sets stay current (a boundary makes its ghosts again every step, and they
+        are mostly the same)."""
+        if (control.shape == self.control.shape and ghost.shape == self.ghost.shape
+                and extra.keys() == self.extra.keys()
+                and np.array_equal(control, self.control) and np.array_equal(ghost, self.ghost)
+                and all(np.array_equal(v, self.extra[k]) for k, v in extra.items())):
+            return False
+        self.set_ghosts(control, ghost)
+        self.extra = extra
+        return True
+
     def set_ghosts(self, control, ghost):
         """Set control and ghost indices (int64, equal length) and the derived addressing."""
         GHOST_EPOCH[0] += 1
@@ -278,8 +292,8 @@ class Boundary:
             control, extra = self._select(nl, float(extent_factor))
             control = np.ascontiguousarray(control, dtype=np.int64)
             first = _append_ghosts(nl, control.size)
-            s.set_ghosts(control, np.arange(first, first + control.size, dtype=np.int64))
-            s.extra = {k: np.asarray(v) for k, v in extra.items()}
+            s.replace_ghosts(control, np.arange(first, first + control.size, dtype=np.int64),
+                             {k: np.asarray(v) for k, v in extra.items()})
             self._update(s)
 
     def update_ghost_nodes(self, db=None):

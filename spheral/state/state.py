@@ -111,6 +111,21 @@ class State(StateBase):
                 self._add_policy(StateBase.key(obj), policy)
         return keys
 
+    def _enroll_entries(self, fields, policies):
+        """Enrol the Fields ``fields`` and attach each ``(key, policy)`` of ``policies``
+        (keys of those Fields or their ``"name|*"`` keys): what a sequence of
+        :meth:`enroll` calls does, for a package that keeps its registrations (checked
+        when they were made)."""
+        enroll_fields(self, fields, self._node_lists)
+        table = self._policies
+        for key, policy in policies:
+            name, sep, _ = key.rpartition(KEY_SEPARATOR)
+            d = table.get(name if sep else key)
+            if d is None:
+                d = table[name if sep else key] = {}
+            d[key] = policy
+        self._policy_version += len(policies)
+
     def _add_policy(self, key, policy):
         name, sep, _ = key.rpartition(KEY_SEPARATOR)
         self._policies.setdefault(name if sep else key, {})[key] = policy

@@ -129,9 +129,22 @@ def test_the_plan_is_kept_until_the_ghosts_change():
     for _ in range(5):
         refresh_ghosts(db, bs, [nl.velocity])        # refreshes reuse it
     assert _plan.plan_builds(db) == first
-    refresh_ghosts(db, bs)                           # new ghosts: a new plan
+    refresh_ghosts(db, bs)                           # the same ghosts made again: kept
+    refresh_ghosts(db, bs, [nl.velocity])
+    assert _plan.plan_builds(db) == first
+    far = int(np.argmax(nl.position[:, 0] + nl.position[:, 1]))
+    nl.position[far] = 0.01                          # a node moves next to both walls
+    refresh_ghosts(db, bs)                           # other ghosts: a new plan
     refresh_ghosts(db, bs, [nl.velocity])
     assert _plan.plan_builds(db) == first + 1
+    # and the kept-then-rebuilt plan fills the new ghosts as the boundaries' own methods do
+    via_plan = nl.velocity.ghost_values.copy()
+    assert via_plan.size
+    nl.velocity.ghost_values[...] = np.nan
+    for b in bs:
+        b.update_ghost_nodes(db)
+        b.apply_ghost_boundary(nl.velocity)
+    assert np.array_equal(nl.velocity.ghost_values, via_plan)
     nl.set_ghost_count(nl.n_ghost - 1)               # stale counts: not taken by the plan
     with pytest.raises(sph.BoundaryError, match="stale"):
         refresh_ghosts(db, bs, [nl.velocity])
@@ -149,7 +162,8 @@ def test_plan_builds_over_a_run_follow_the_ghost_creations():
     for _ in range(9):
         integ.step(1e9)
     creations = 3                                   # cycles 1..9, every third
-    assert _plan.plan_builds(db) - builds0 == creations
+    # a plan per creation that changed some boundary's ghost set, never per refresh
+    assert _plan.plan_builds(db) - builds0 <= creations
     assert integ.stats["ghost_updates"] - ghosts0 > 3 * creations   # refreshes in between
 
 

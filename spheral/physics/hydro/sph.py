@@ -35,6 +35,7 @@ from ...field import Field, FieldList
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import KEY_SEPARATOR
 from ...nodes import FluidNodeList
+from ...state.base import StateBase
 from ...state.policies import IncrementBoundedState, IncrementState, ReplaceBoundedState
 from ..base import Physics
 from ..smoothing_scale import H_METHODS, SmoothingScale
@@ -233,6 +234,8 @@ class SPH(Physics):
             writes.append(HFN.omega_gradh)
         self.hook_writes = tuple(writes)
         self._fields = {}
+        self._field_epoch = 0           # counts new fields (register_state's kept record)
+        self._registration = None
         self._policy_cache = {}
         self._pressure_policy = PressurePolicy()
         self._sound_speed_policy = SoundSpeedPolicy()
@@ -251,6 +254,7 @@ class SPH(Physics):
         if f is None or f.node_list is not nl:
             f = Field(name, nl, shape, fill)
             self._fields[key] = f
+            self._field_epoch += 1
             # the kept field tuples hold the fields it replaces
             for k in [k for k in self._scratch if k == "output fields"
                       or k.startswith("derivative fields ")]:
@@ -332,23 +336,56 @@ class SPH(Physics):
     # -- registration --------------------------------------------------------------------------
     def register_state(self, db, state):
         lists = db.fluid_node_lists
+        # what is enrolled depends only on these: kept, and enrolled in two calls, while
+        # they stay the same (the State is new every step, the registrations need not be)
+        stamp = (db, lists, self.gradh, self.compatible_energy, self.density_update,
+                 self.conductivity > 0.0, self.energy_weighting, self._field_epoch,
+                 [(nl.rho_min, nl.rho_max) for nl in lists])
+        rec = self._registration
+        if rec is None or rec[0] != stamp:
+            rec = self._registration = (stamp,) + self._registrations(db, lists)
+        enroll = getattr(state, "_enroll_entries", None)
+        if enroll is not None:
+            enroll(rec[1], rec[2])
+        else:                       # a registry of another kind: one field at a time
+            policies = dict(rec[2])
+            for f in rec[1]:
+                state.enroll(f, policies.pop(StateBase.key(f), None))
+            for key, policy in policies.items():
+                state.add_policy(key, policy)
+
+    def _registrations(self, db, lists):
+        """The Fields :meth:`register_state` enrols and its ``(key, policy)`` pairs."""
+        fields, policies = [], []
+
+        def add(field, policy=None):
+            fields.append(field)
+            if policy is not None:
+                policies.append((StateBase.key(field), policy))
+
         eps_list = []
         for nl in lists:
             rho_policy, x_policy, v_policy, eps_policy = self._policies_of(nl)
-            state.enroll(nl.mass)
-            state.enroll(nl.mass_density, rho_policy)
-            state.enroll(nl.position, x_policy)
-            state.enroll(nl.velocity, v_policy)
-            state.enroll(self.pressure(nl), self._pressure_policy)
-            state.enroll(self.sound_speed(nl), self._sound_speed_policy)
+            add(nl.mass)
+            add(nl.mass_density, rho_policy)
+            add(nl.position, x_policy)
+            add(nl.velocity, v_policy)
+            add(self.pressure(nl), self._pressure_policy)
+            add(self.sound_speed(nl), self._sound_speed_policy)
             if self.gradh:
-                state.enroll(self.omega(nl))
+                add(self.omega(nl))
             if self.compatible_energy:
                 eps_list.append(nl.specific_thermal_energy)
             else:
-                state.enroll(nl.specific_thermal_energy, eps_policy)
+                add(nl.specific_thermal_energy, eps_policy)
         if eps_list:
-            state.enroll(FieldList(eps_list), self._energy_policy(db))
+            fields.extend(eps_list)
+            energy = self._energy_policy(db)
+            if energy.clone_per_field():
+                policies.extend((StateBase.key(f), energy) for f in eps_list)
+            else:
+                policies.append((StateBase.key(FieldList(eps_list)), energy))
+        return tuple(fields), tuple(policies)
 
     def _policies_of(self, nl):
         """The update policies of ``nl``'s density, position, velocity and (without
