@@ -64,9 +64,9 @@ def support_radius(H, kernel_extent):
     R = np.empty(n)
     aniso = np.empty(n, dtype=np.uint8)
     Hf = np.ascontiguousarray(H.reshape(n, dim * dim))
-    with np.errstate(divide="ignore"):
-        if _support.isotropic_radii(Hf, float(kernel_extent), R, aniso):
-            rows = aniso.view(bool)
+    if _support.isotropic_radii(Hf, float(kernel_extent), R, aniso):
+        rows = aniso.view(bool)
+        with np.errstate(divide="ignore"):
             R[rows] = kernel_extent / np.linalg.svd(H[rows], compute_uv=False)[:, -1]
     return R
 
@@ -122,8 +122,9 @@ class _NodeSets:
         are mostly the same)."""
         if (control.shape == self.control.shape and ghost.shape == self.ghost.shape
                 and extra.keys() == self.extra.keys()
-                and np.array_equal(control, self.control) and np.array_equal(ghost, self.ghost)
-                and all(np.array_equal(v, self.extra[k]) for k, v in extra.items())):
+                and (control == self.control).all() and (ghost == self.ghost).all()
+                and all(v.shape == self.extra[k].shape and (v == self.extra[k]).all()
+                        for k, v in extra.items())):
             return False
         self.set_ghosts(control, ghost)
         self.extra = extra

@@ -85,8 +85,8 @@ class PeriodicBoundary(Boundary):
             raise BoundaryError(
                 f"PeriodicBoundary: node list {nl.name!r} has kernel support {rmax} reaching "
                 f"beyond the period {self.period}; refine the resolution or enlarge the box")
-        c1 = np.flatnonzero((d1 >= 0.0) & (d1 <= rmax))
-        c2 = np.flatnonzero((d2 >= 0.0) & (d2 <= rmax))
+        c1 = ((d1 >= 0.0) & (d1 <= rmax)).nonzero()[0]
+        c2 = ((d2 >= 0.0) & (d2 <= rmax)).nonzero()[0]
         control = np.concatenate([c1, c2]).astype(np.int64)
         sign = np.concatenate([np.ones(c1.size), -np.ones(c2.size)])
         return control, {"sign": sign, "offset": sign[:, None] * self._shift}
@@ -104,8 +104,8 @@ class PeriodicBoundary(Boundary):
         return off
 
     def _violations(self, x):
-        return np.flatnonzero((self.plane1.signed_distance(x) < 0.0)
-                              | (self.plane2.signed_distance(x) < 0.0))
+        return ((self.plane1.signed_distance(x) < 0.0)
+                | (self.plane2.signed_distance(x) < 0.0)).nonzero()[0]
 
     def _enforce_positions(self, x):
         # wrap by whole periods until 0 <= d1 < L

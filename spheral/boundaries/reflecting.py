@@ -77,7 +77,7 @@ class ReflectingBoundary(Boundary):
             raise BoundaryError(
                 f"ReflectingBoundary: node list {nl.name!r} has a node with singular H near the "
                 "plane; its kernel support is unbounded")
-        return np.flatnonzero((d >= 0.0) & (d <= rmax)).astype(np.int64), {}
+        return ((d >= 0.0) & (d <= rmax)).nonzero()[0].astype(np.int64), {}
 
     def _map_positions(self, s, xc):
         return self._mirror(xc)
@@ -90,7 +90,7 @@ class ReflectingBoundary(Boundary):
         return ("mirror", (self.plane.point, self.plane.normal), self.operator)
 
     def _violations(self, x):
-        return np.flatnonzero(self.plane.signed_distance(x) < 0.0)
+        return (self.plane.signed_distance(x) < 0.0).nonzero()[0]
 
     def _enforce_positions(self, x):
         return self._mirror(x)

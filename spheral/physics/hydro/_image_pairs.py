@@ -9,8 +9,9 @@ from ..._kernels import _ghost_pairs
 __all__ = ["ghost_sets", "image_pairs"]
 
 
-def image_pairs(lay, boundaries, pi, pj):
-    """``(flags, candidates)`` for one layout and boundary sequence.
+def image_pairs(pi, pj, sets):
+    """``(flags, candidates)`` for the pairs ``pi, pj`` of a layout whose
+    :func:`ghost_sets` are ``sets``.
 
     ``flags`` (read-only int8 per pair) is 1 on every ghost pair; ``candidates`` is
     ``(k, i, g, c, g')`` for the ghost pairs k = (i, g) whose image pair (c, g') is in
@@ -18,7 +19,7 @@ def image_pairs(lay, boundaries, pi, pj):
     ghosts (``spheral._kernels._ghost_pairs.image_pairs``).
     """
     flags = np.empty(pi.shape[0], dtype=np.int8)
-    cand = _ghost_pairs.image_pairs(pi, pj, *ghost_sets(lay, boundaries), flags)
+    cand = _ghost_pairs.image_pairs(pi, pj, *sets, flags)
     flags.setflags(write=False)
     return flags, (cand if cand[0].size else None)
 

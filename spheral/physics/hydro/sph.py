@@ -40,11 +40,11 @@ from ...state.policies import IncrementBoundedState, IncrementState, ReplaceBoun
 from ..base import Physics
 from ..smoothing_scale import H_METHODS, SmoothingScale
 from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
-from ...boundaries._plan import refresh_ghosts
+from ...boundaries._plan import ghost_plan, refresh_ghosts
 from ..._kernels import _ghost_pairs, _sph
 from ..._kernels._registry import claim_data, field_data
 from . import _passes
-from ._image_pairs import image_pairs
+from ._image_pairs import ghost_sets, image_pairs
 from ._layout import layout_of
 from .policies import (ENERGY_WEIGHTINGS, PairAccelerations, PressurePolicy, SoundSpeedPolicy,
                        SpecificThermalEnergyPolicy, SummedDensityPolicy)
@@ -493,29 +493,47 @@ class SPH(Physics):
         lay = self._layout(db, cm)
         pi, pj = lay.pairs()
         n, D = lay.n_total, db.dim
+        rec = self._density_record(lay, D)
         if lay.single:
             nl0 = lay.lists[0]
             x, H, m = field_data((nl0.position, nl0.H, nl0.mass), Field)
         else:
             x, H, m = lay.gather(HFN.position), lay.gather(HFN.H), lay.gather(HFN.mass)
         H = H.reshape(n, D * D)
-        # accumulators: the pair pass zeroes them itself (zero=True)
-        rho = self._buffer("density pairs", (n,))
-        wsum = self._buffer("density wsum", (n,))
-        ewsum = self._buffer("density etawsum", (n,))
-        det = self._buffer("density det", (n,))   # det H, for the node pass instead of H
-        rigorous = self.density_update == "rigorous_sum"
+        rho, wsum, ewsum, det, none, sched, segments, generic = rec[1:]
         # scatter form: each neighbour's mass spread with its own h, as Spheral's
-        # src/SPH/computeSPHSumMassDensity.cc
+        # src/SPH/computeSPHSumMassDensity.cc; the pair pass zeroes the accumulators
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
-                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det,
-                         **lay.schedule())
-        none = self._buffer("none", (0,))
-        generic = []
-        for k, nl, s, ni in lay.segments():
+                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det, **sched)
+        rigorous = self.density_update == "rigorous_sum"
+        for s, ni, nl, form, fields in segments:
             # rho = clip(pairs + m w(0) det H, rho_min, rho_max); Omega of the grad-h sums;
             # with the rigorous sum, P and c of the new rho where the EOS has a compiled form
             # (one pass instead of two more over rho and eps)
+            rho_out, omega_out, eps, P, cs = field_data(fields, Field)
+            _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
+                               nl.rho_max, rigorous, self.gradh,
+                               rho_out if rigorous else none,
+                               omega_out if self.gradh else none, form,
+                               eps if form is not None else None,
+                               P if form is not None else None,
+                               cs if form is not None else None, det=det)
+        for nl in generic:
+            self._eos_of(nl)
+
+    def _density_record(self, lay, D):
+        """What :meth:`update_density_and_omega` needs besides the current field values,
+        kept for a layout (one per connectivity map) and the options: the pair pass's
+        buffers and schedule, and per node list its equation-of-state form and the Fields
+        the node pass writes."""
+        key = (lay, D, self.density_update, self.gradh, self._field_epoch)
+        rec = self._scratch.get("density record")
+        if rec is not None and rec[0] == key:
+            return rec
+        n = lay.n_total
+        rigorous = self.density_update == "rigorous_sum"
+        segments, generic = [], []
+        for k, nl, s, ni in lay.segments():
             form = None
             if rigorous:
                 if nl.eos is None:
@@ -523,16 +541,15 @@ class SPH(Physics):
                 form = fused_form_of(nl.eos)
                 if form is None:
                     generic.append(nl)
-            fused = form is not None
-            _sph.density_nodes(s, ni, D, self.w0, m, H, rho, wsum, ewsum, nl.rho_min,
-                               nl.rho_max, rigorous, self.gradh,
-                               nl.mass_density.values if rigorous else none,
-                               self.omega(nl).values if self.gradh else none, form,
-                               nl.specific_thermal_energy.values if fused else None,
-                               self.pressure(nl).values if fused else None,
-                               self.sound_speed(nl).values if fused else None, det=det)
-        for nl in generic:
-            self._eos_of(nl)
+            fields = (nl.mass_density, self.omega(nl) if self.gradh else nl.mass_density,
+                      nl.specific_thermal_energy, self.pressure(nl), self.sound_speed(nl))
+            segments.append((s, ni, nl, form, fields))
+        rec = (key, self._buffer("density pairs", (n,)), self._buffer("density wsum", (n,)),
+               self._buffer("density etawsum", (n,)),
+               self._buffer("density det", (n,)),      # det H, for the node pass instead of H
+               self._buffer("none", (0,)), lay.schedule(), tuple(segments), tuple(generic))
+        self._scratch["density record"] = rec
+        return rec
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         cm = db.connectivity_map if db.connectivity_map is not None else state.connectivity_map
@@ -713,8 +730,16 @@ class SPH(Physics):
         cached = self._scratch.get("ghost pairs")
         if (cached is None or cached[1] != walls
                 or any(a is not b for a, b in zip(cached[0], key))):
+            # the ghost sets depend only on the boundaries' node sets: kept with the ghost
+            # plan, which lives while those stay the same
+            plan = ghost_plan(db, self.boundaries)
+            sets = self._scratch.get("ghost sets")
+            if (plan is None or sets is None or sets[0] is not plan
+                    or sets[1] != (walls, lay.n_total)):
+                sets = (plan, (walls, lay.n_total), ghost_sets(lay, self.boundaries))
+                self._scratch["ghost sets"] = sets
             cached = self._scratch["ghost pairs"] = ((key, walls)
-                                                + image_pairs(lay, self.boundaries, pi, pj))
+                                                + image_pairs(pi, pj, sets[2]))
         base, cand = cached[2:]
         if cand is None:
             return base
