@@ -104,10 +104,10 @@ def write_api_pages(api_dir):
                       *(f"   {n}" for n in names), ""]
             stubs.update(f"{name}.{n}" for n in names)
         if groups["data"]:
-            lines += ["Constants", "---------", ""]
+            lines += ["Constants", "---------", "", f".. currentmodule:: {name}", ""]
             for attr in groups["data"]:
                 value = _value(getattr(mod, attr))
-                lines += [f".. py:data:: {name}.{attr}"]
+                lines += [f".. py:data:: {attr}"]
                 if value is not None:
                     lines += [f"   :value: {value}"]
                 lines += ["", f"   {_data_doc(attr) or 'See the module documentation above.'}", ""]

@@ -339,6 +339,11 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     snapshot_every = args.snapshot_every if args.snapshot_every is not None else meta.get(
         "snapshot_every", outputs.get("snapshot_every", 0))
     plot = (not args.no_plot) and bool(meta.get("plot", outputs.get("plot", True)))
+    if plot and not _have_matplotlib():
+        # checked before the run, which then succeeds without its picture
+        print("spheral run: matplotlib is not installed, so no profiles.png is written "
+              "(pip install 'pyspheral[plot]'; --no-plot silences this)", file=sys.stderr)
+        plot = False
     name = _safe(scene.name)
     metadata = {"scene": scene.spec(), "goal_time": goal, "out": out, "plot": plot,
                 "restart_every": restart_every or 0, "snapshot_every": snapshot_every or 0,
@@ -396,6 +401,12 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     return EXIT_OK
 
 
+def _have_matplotlib():
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
+
+
 def _fmt_params(params):
     if not params:
         return ""
@@ -431,15 +442,6 @@ def _write_outputs(ctrl, problem, scene, out, plot):
     if files["snapshots"] and os.path.exists(ctrl.series_file):
         files["series"] = ctrl.series_file          # the snapshots for ParaView / VisIt
     return files
-
-
-
-
-
-
-
-
-
 
 
 def _print_result(args, summary, out):

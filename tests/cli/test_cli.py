@@ -489,3 +489,22 @@ def test_a_blown_up_run_keeps_its_last_votes_in_the_summary(tmp_path, capsys):
     (vote,) = [v for v in s["dt_votes"] if v["package"] == "SPH"]
     assert 0.0 < vote["dt"] < 1e-8 and s["dt_limiter"] is not None
     assert re.search(r"SPH [\w ]+ limit: node \d+ of node list 'gas'", vote["reason"])
+
+
+def test_run_without_matplotlib_succeeds_without_its_plot(tmp_path, capsys, monkeypatch,
+                                                          oscillator_scene):
+    """A plain ``pip install pyspheral`` has no matplotlib: the run says so before it starts,
+    writes everything else and exits 0."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    out = tmp_path / "o"
+    code, stdout, err = run(capsys, "run", "oscillator", "--n", "6", "--goal-time", "0.2",
+                            "--out", str(out))
+    assert code == 0, err
+    assert "matplotlib is not installed" in err
+    s = summary(out)
+    assert s["status"] == "ok" and "plot" not in s["files"]
+    assert not (out / "profiles.png").exists() and (out / "final.h5").is_file()
