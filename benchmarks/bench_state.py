@@ -4,8 +4,7 @@ Both sides do the same arithmetic on the same fields in one run: ``n_policies`` 
 vector fields, each with an IncrementState and one ``delta`` derivative. The numpy side is
 the loop a user would write by hand (``f += m * df`` per field, which allocates ``m * df``).
 
-Goal (issue "Foundation"): overhead ratio under 1.5x at 10^5 nodes, and under 20 us per
-policy at 100 nodes.
+Targets: overhead ratio under 1.5x at 10^5 nodes, and under 20 us per policy at 100 nodes.
 
 Run: ``python benchmarks/bench_state.py [--quick]``
 """

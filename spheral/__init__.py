@@ -89,7 +89,7 @@ __all__ = [
     "LimitedMonaghanGingoldViscosity",
     "SmoothingScale",
     "iterate_ideal_h",
-    *_integrators_all,
+    *(n for n in _integrators_all if n not in _errors_all),   # SpheralWarning once
     "Controller",
     "conserved_totals",
     "__version__",

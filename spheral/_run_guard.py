@@ -1,6 +1,6 @@
 """What keeps a command-line run's work from being lost: the output directory checked and
 cleared before the run, stop requests (SIGTERM, the ``--max-wall`` budget) honoured at a
-completed step, and the last good state kept when a run fails. Used by :mod:`spheral.cli`.
+completed step, and the state at the start of a failed step kept when a run fails. Used by :mod:`spheral.cli`.
 """
 
 import json
@@ -138,9 +138,9 @@ def prepare_out(out):
 
 
 def write_failed_state(ctrl, out):
-    """After a failed step (the state is that of the beginning of the failed step, the last
-    good one), write it as a restart file ``failed.h5`` in ``out``; ``{}`` if it cannot be
-    written (the error of the run is what is reported)."""
+    """After a failed step (the state is that of the beginning of the failed step: the last
+    one the integrator accepted), write it as a restart file ``failed.h5`` in ``out``;
+    ``{}`` if it cannot be written (the error of the run is what is reported)."""
     try:
         return {"failed_state": ctrl.write_restart(os.path.join(out, "failed.h5"))}
     except Exception:  # pragma: no cover - e.g. a state that cannot be serialised

@@ -3,7 +3,6 @@
 
 import json
 import math
-import os
 
 from ._version import __version__
 
@@ -86,10 +85,8 @@ def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goa
 
 
 def write_summary(path, summary):
-    """Write ``summary`` as JSON (atomically: temporary file + rename)."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2, sort_keys=False, allow_nan=False)
-        fh.write("\n")
-    os.replace(tmp, path)
-    return path
+    """Write ``summary`` as JSON (atomically: a hidden temporary file, fsynced, renamed)."""
+    from .io._tree import write_atomically
+
+    text = json.dumps(summary, indent=2, sort_keys=False, allow_nan=False) + "\n"
+    return write_atomically(path, lambda fh: fh.write(text.encode("utf-8")))

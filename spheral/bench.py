@@ -32,6 +32,7 @@ import time
 from dataclasses import dataclass, field
 
 from .errors import SpheralError
+from .io._tree import write_atomically
 
 __all__ = ["BUDGETS", "IMPLICIT", "SUITES", "Case", "grid", "integrators_for", "is_implicit",
            "plot_case", "rank", "ranking_text", "run_cases", "run_one", "scene_options",
@@ -388,12 +389,16 @@ def plot_case(rows, case, path):
     names = list(dict.fromkeys(r["integrator"] for r in mine if r.get("integrator")))
     for k, name in enumerate(names):
         runs = [r for r in good if r["integrator"] == name]
-        n_failed = sum(1 for r in mine if r["integrator"] == name and r["status"] != "ok")
+        others = [r["status"] for r in mine if r["integrator"] == name and r["status"] != "ok"]
         steps = sum(r["steps"] for r in runs)
         evals = sum(r["derivative_evaluations"] for r in runs)
         label = name + (f", {evals / steps:.1f} evaluations/step" if steps else "")
-        if n_failed:
-            label += f", {n_failed} of {n_failed + len(runs)} runs failed"
+        total = len(others) + len(runs)
+        for status, word in (("failed", "failed"), ("stopped", "over the time budget"),
+                             ("skipped", "skipped")):
+            k_ = others.count(status)
+            if k_:
+                label += f", {k_} of {total} runs {word}"
         color = f"C{k % 10}"
         pts = [(r["wall_s"], l1(r), r["cfl"], r["n"]) for r in runs]
         front = pareto(pts)
@@ -424,7 +429,7 @@ def plot_case(rows, case, path):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
+    write_atomically(path, lambda fh: fig.savefig(fh, dpi=110, format="png"))
     return path
 
 

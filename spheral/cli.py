@@ -36,6 +36,7 @@ from ._summary import one_line as _one_line
 __all__ = ["main", "write_summary", "run_problem"]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+EXIT_SIGPIPE = 141          # 128 + SIGPIPE: the reader of the output went away
 
 
 def _version():
@@ -190,14 +191,20 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("spheral: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (``spheral scenes | head``): stop quietly, as a process
+        # killed by SIGPIPE does, and keep the interpreter's final flush from failing too
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_SIGPIPE
     except Exception as exc:
         if debug:
             traceback.print_exc()
         print(f"spheral: failed: {_one_line(exc)}", file=sys.stderr)
         return EXIT_FAILURE
-
-
-
 
 
 def _dispatch(argv):
@@ -250,6 +257,8 @@ def _parse_set(items, options):
         key = key.strip()
         if not sep or not key:
             raise UsageError(f"--set expects KEY=VALUE, got {item!r}")
+        if names and key not in names and key.replace("-", "_") in names:
+            key = key.replace("-", "_")       # the spelling the flags accept too
         if names and key not in names:
             raise UsageError(f"--set {key}: the scene has no option {key!r}; its options: {names}")
         out[key] = value
@@ -368,9 +377,12 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     except Exception as exc:
         status, error = "failed", exc
         files = write_failed_state(ctrl, out)
+        # and what the run wrote before it failed
+        files["restarts"] = [f for f in ctrl.restart_files if f != files.get("failed_state")]
+        files["snapshots"] = list(ctrl.snapshot_files)
     if error is None and ctrl.stopped:
         status = "stopped"
-        files = {"restart": ctrl.write_restart()}
+        files = {"restart": ctrl.restart_of_this_cycle()}
         summary = build_summary(ctrl, problem, scene, status=status, files=files,
                                 goal_time=goal)
         summary["stopped_by"] = ctrl.stopped
@@ -392,8 +404,9 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     if error is not None:
         if getattr(args, "debug", False):
             traceback.print_exception(error)
-        kept = (f"; the last good state is in {files['failed_state']}, which `spheral "
-                "restart` continues" if files.get("failed_state") else "")
+        kept = (f"; the state at the start of the failed step is in "
+                f"{files['failed_state']}, which `spheral restart` continues"
+                if files.get("failed_state") else "")
         print(f"spheral run: failed: {_one_line(error)} (summary: "
               f"{os.path.join(out, 'summary.json')}{kept})", file=sys.stderr)
         return EXIT_FAILURE
@@ -552,8 +565,10 @@ def _cmd_plugins(args):
             line += "  [clash]"
         print(line)
     if clashes:
-        print(f"\n{len(clashes)} name(s) are offered by more than one distribution; loading "
-              "them fails until one is uninstalled")
+        print(f"\n{len(clashes)} name(s) are offered by more than one distribution: a name "
+              "spheral itself provides loads spheral's own (with a warning), any other fails "
+              "to load until one is uninstalled; each distribution's object stays reachable "
+              "as DISTRIBUTION:NAME")
     return EXIT_OK
 
 
@@ -587,7 +602,9 @@ def _bench_cases(args):
     for c in cases:
         declared = bench.scene_options(c.scene)
         for opt, given in (("integrator", args.integrators), ("n", args.n), ("cfl", args.cfl)):
-            if given and opt not in declared:
+            # over the whole suite a Courant factor goes to the scenes that take one (as
+            # bench.grid does); a scene chosen by name must take what is asked of it
+            if given and opt not in declared and (args.scenes is not None or opt != "cfl"):
                 raise UsageError(f"scene {c.scene!r} has no {opt!r} option")
         choices = declared["integrator"].choices if wanted else None
         refused = [w for w in wanted if choices and w not in choices]

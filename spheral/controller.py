@@ -318,6 +318,13 @@ class Controller:
         self._last_restart_cycle = self.cycle
         return written
 
+    def restart_of_this_cycle(self):
+        """The restart file of the current cycle: the one written last if it is of this
+        cycle (a periodic restart that fell on it), else a new one (:meth:`write_restart`)."""
+        if self.restart_files and self._last_restart_cycle == self.cycle:
+            return self.restart_files[-1]
+        return self.write_restart()
+
     def restore(self, path):
         """Continue from a restart file.
 

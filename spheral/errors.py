@@ -54,7 +54,8 @@ class FieldError(SpheralError, ValueError):
 
 
 class RegistryKeyError(SpheralError, KeyError):
-    """A key is not registered in a State or StateDerivatives (or registered twice)."""
+    """A key is not registered in a State or StateDerivatives (enrolling a field again under
+    its key is allowed and replaces the entry)."""
 
     def __str__(self):  # KeyError quotes its argument; keep the message readable
         return str(self.args[0]) if self.args else ""
@@ -115,7 +116,10 @@ class TimeStepError(IntegratorError):
 
 
 class SolverError(IntegratorError):
-    """An implicit solve did not converge."""
+    """A root or fixed-point iteration of an exact solution (the Riemann solver, the Sedov
+    similarity solution) did not converge. An implicit integrator's failed solve is a
+    rejected try, retried with a smaller dt; after the last try it is a
+    :class:`StepFailedError`."""
 
 
 class NeighborError(SpheralError):

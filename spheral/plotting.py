@@ -13,6 +13,14 @@ from .errors import SpheralError
 __all__ = ["plot_profiles", "plot_history"]
 
 
+def _save(fig, path):
+    """``fig`` as a PNG file at ``path``, written atomically (a reader never sees half a
+    picture)."""
+    from .io._tree import write_atomically
+
+    write_atomically(path, lambda fh: fig.savefig(fh, dpi=110, format="png"))
+
+
 def _figure(n_panels, width=4.2, height=3.2):
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -77,7 +85,7 @@ def plot_profiles(profiles, path, title=None, xlabel="x"):
         fig.suptitle(title)
     path = os.fspath(path)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110, format="png")
+    _save(fig, path)
     return path
 
 
@@ -107,5 +115,5 @@ def plot_history(history, path, title=None):
         fig.suptitle(title)
     path = os.fspath(path)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110, format="png")
+    _save(fig, path)
     return path

@@ -86,6 +86,33 @@ def apply_policies(list order, object state, object derivs, double multiplier, d
 
 cdef dict _OWN_METHODS = {}
 
+# policy class -> whether its _checks_finite covers the update methods it runs
+cdef dict _TRUST = {}
+
+
+cdef bint _trusts_own_check(object policy):
+    """True when the policy's own methods check finiteness before writing
+    (``_checks_finite``), so State need not snapshot and check around them: the flag must
+    be declared by the class that defines those methods or by a subclass of it, and the
+    object must not carry methods of its own. A subclass that overrides ``update`` of a
+    built-in policy without declaring the flag again is checked by State."""
+    cdef object cls = type(policy), d
+    cdef object ok = _TRUST.get(cls)
+    if ok is None:
+        mro = cls.__mro__
+        def first(name):
+            for k, c in enumerate(mro):
+                if name in c.__dict__:
+                    return k
+            return len(mro)
+        ok = bool(getattr(cls, "_checks_finite", False)) and (
+            first("_checks_finite") <= min(first("update"), first("update_as_increment")))
+        _TRUST[cls] = ok
+    if not ok:
+        return False
+    d = getattr(policy, "__dict__", None)
+    return not (d and ("update" in d or "update_as_increment" in d))
+
 
 def _own_methods(cls):
     return 0
@@ -328,7 +355,7 @@ def apply_compiled(list order, object state, object derivs, double multiplier, d
                                           time_advance_only, field_type):
             continue
         saved = None
-        if not getattr(policy, "_checks_finite", False):
+        if not _trusts_own_check(policy):
             saved = snapshot(key)
         try:
             if time_advance_only:

@@ -301,8 +301,9 @@ def refresh_ghosts(db, boundaries, fields=None):
     The one ghost API of packages and set-ups. With ``fields=None`` the ghosts are
     recreated (every ghost count zeroed, then ``set_ghost_nodes(db)`` and
     ``update_ghost_nodes(db)`` of each boundary in order) and the node lists' own fields
-    are filled; otherwise the ghost positions and H are brought up to date and
-    ``fields`` (Fields or FieldLists) are filled. Each boundary is finalized
+    are filled; otherwise ``fields`` (Fields or FieldLists) are filled from the current
+    ghosts, whose positions and H are left as they are (include the position and H Fields
+    in ``fields`` to refresh them too, or recreate the ghosts). Each boundary is finalized
     (``finalize_ghost_boundary()``) at the end.
     """
     boundaries = tuple(boundaries)

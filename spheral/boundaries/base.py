@@ -81,13 +81,14 @@ class _Plane:
         n = np.asarray(normal, dtype=np.float64).reshape(-1)
         if p.shape != n.shape or p.size not in (1, 2, 3):
             raise BoundaryError(
-                f"{owner}: point {tuple(p)} and normal {tuple(n)} must both have 1, 2 or 3 "
+                f"{owner}: point {tuple(p.tolist())} and normal {tuple(n.tolist())} must both have 1, 2 or 3 "
                 "components (one per dimension)")
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
-            raise BoundaryError(f"{owner}: point {tuple(p)} and normal {tuple(n)} must be finite")
+            raise BoundaryError(f"{owner}: point {tuple(p.tolist())} and normal {tuple(n.tolist())} "
+                                "must be finite")
         norm = float(np.sqrt(n @ n))
         if norm == 0.0:
-            raise BoundaryError(f"{owner}: normal must be non-zero, got {tuple(n)}")
+            raise BoundaryError(f"{owner}: normal must be non-zero, got {tuple(n.tolist())}")
         self.point = p
         self.normal = n / norm
 

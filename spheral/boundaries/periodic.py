@@ -118,5 +118,6 @@ class PeriodicBoundary(Boundary):
         return out
 
     def __repr__(self):
-        return (f"PeriodicBoundary(point1={tuple(self.plane1.point)}, normal1={tuple(self.plane1.normal)}, "
-                f"point2={tuple(self.plane2.point)}, normal2={tuple(self.plane2.normal)})")
+        t = lambda a: tuple(a.tolist())  # noqa: E731  plain floats, not numpy reprs
+        return (f"PeriodicBoundary(point1={t(self.plane1.point)}, normal1={t(self.plane1.normal)}, "
+                f"point2={t(self.plane2.point)}, normal2={t(self.plane2.normal)})")

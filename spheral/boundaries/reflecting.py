@@ -96,4 +96,5 @@ class ReflectingBoundary(Boundary):
         return self._mirror(x)
 
     def __repr__(self):
-        return f"ReflectingBoundary(point={tuple(self.plane.point)}, normal={tuple(self.plane.normal)})"
+        return (f"ReflectingBoundary(point={tuple(self.plane.point.tolist())}, "
+                f"normal={tuple(self.plane.normal.tolist())})")

@@ -120,4 +120,15 @@ def check_initial_state(db, boundaries=()):
                     f"internal node(s) lie outside {b!r}, first indices "
                     f"{viol[:_SHOW].tolist()} (positions "
                     f"{np.array2string(nl.position.values[viol[:3]], precision=6, separator=', ')}"
-                    "); a reflecting wall would mirror them into the domain")
+                    "); " + _outside_hint(b))
+
+
+def _outside_hint(boundary):
+    """What a node outside ``boundary`` at the start would do to the run."""
+    from ..boundaries import PeriodicBoundary, ReflectingBoundary
+
+    if isinstance(boundary, ReflectingBoundary):
+        return "a reflecting wall would mirror them into the domain"
+    if isinstance(boundary, PeriodicBoundary):
+        return "a periodic box would wrap them to its other side"
+    return "move them inside the boundary before the first step"

@@ -1,7 +1,9 @@
 """Warnings issued by the integrators.
 
-They are :class:`UserWarning` subclasses, so the standard ``warnings`` filters apply
-(``-W error::spheral.integrators.TimeStepWarning`` turns them into errors).
+They are :class:`UserWarning` subclasses, so the standard ``warnings`` filters apply:
+``warnings.simplefilter("error", spheral.TimeStepWarning)`` turns them into errors (the
+interpreter's ``-W`` option cannot name them: it resolves categories before spheral is
+imported), as does pytest's ``-W error::spheral.TimeStepWarning``.
 """
 
 from ..errors import SpheralWarning

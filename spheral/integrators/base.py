@@ -203,11 +203,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     name = "Integrator"
     order = None
     #: Relative tolerance of the domain check after each update (``_check_domain``), or
-    #: None (the default: no check, as the spec). With a number, a density or thermal
-    #: energy outside the equation of state's domain by at most this times the field's
-    #: largest magnitude on its node list is round-off, set to the edge and counted in
-    #: ``stats["domain_clamps"]``; further outside it fails the try (DomainError), which
-    #: is retried with a smaller dt. Off by default: the monotone split of the compatible
+    #: None (the default: no check, as the spec). With a number, a thermal energy outside
+    #: the equation of state's domain by at most this times the field's largest magnitude
+    #: on its node list is round-off, set to the edge and counted in
+    #: ``stats["domain_clamps"]``; further outside, or any density that is not positive,
+    #: it fails the try (DomainError), which is retried with a smaller dt. Off by default: the monotone split of the compatible
     #: energy keeps a cold node out of a hot neighbour's cooling, but a pair of nodes at
     #: zero energy (the cold start of the Noh problem) whose time-centred velocities
     #: recede after the viscosity stopped their approach still shares a cooling between

@@ -178,6 +178,34 @@ def read_tree(h5group, path_errors):
     return node
 
 
+def write_atomically(path, write):
+    """Write any file atomically: ``write(fh)`` fills a hidden temporary file (binary, in
+    the same directory), which is fsynced and renamed onto ``path`` with the mode a new
+    file gets under the umask. A reader finds the previous file or the complete new one;
+    an interrupted write leaves only a hidden ``.*.tmp`` file, which a new run's
+    ``--overwrite`` clears. Returns ``path``."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
+                               dir=directory)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
 def atomic_write(path, fill):
     """Write an HDF5 file atomically: temporary file in the same directory, fsync, rename.
 

@@ -20,10 +20,11 @@ Opening: ParaView, File > Open, choose the ``.xdmf`` file and the "Xdmf3ReaderS"
 """
 
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 
 import numpy as np
+
+from ._tree import write_atomically
 
 __all__ = ["XDMF_GROUP", "xdmf_arrays", "write_series", "read_series"]
 
@@ -144,19 +145,7 @@ def write_series(path, entries):
     ET.indent(root)
     text = '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
     # atomically, through a hidden temporary file that an interrupted run's clean-up finds
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
-                               dir=base)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_atomically(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
 def read_series(path):

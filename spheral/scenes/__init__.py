@@ -42,7 +42,7 @@ def get(name):
     from .. import plugins
 
     available = names()
-    if name not in available:
+    if name not in available and ":" not in name:   # "dist:name" is a clashing plugin's
         raise SceneError(f"unknown scene {name!r}; available scenes: {list(available)} (or give "
                          "a TOML scene file)")
     try:

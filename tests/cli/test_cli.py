@@ -134,6 +134,11 @@ def test_set_options(tmp_path, capsys, oscillator_scene):
                        "--out", str(out), "--no-plot")
     assert code == 0, err
     assert summary(out)["options"]["n"] == 4 and summary(out)["options"]["cfl"] == 0.2
+    # a key spelled as its flag is (--goal-time) is the option goal_time
+    code, _, err = run(capsys, "run", "oscillator", "--set", "goal-time=0.1",
+                       "--out", str(tmp_path / "s2"), "--no-plot")
+    assert code == 0, err
+    assert summary(tmp_path / "s2")["options"]["goal_time"] == 0.1
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -198,11 +203,12 @@ def test_failed_run_exits_1_with_one_line(tmp_path, capsys, exploding_scene):
     s = summary(out)
     assert s["status"] == "failed" and "pressure went negative" in s["error"]
     assert s["steps"] == 3 and s["errors"] == {}
-    # the last good state is kept as a restart file, and the message says where
+    # the state at the start of the failed step is kept as a restart file, and the message
+    # says where
     from spheral.io.restart import read_restart
 
     assert s["files"]["failed_state"] == str(out / "failed.h5")
-    assert f"the last good state is in {out / 'failed.h5'}" in lines[0]
+    assert f"the state at the start of the failed step is in {out / 'failed.h5'}" in lines[0]
     kept = read_restart(out / "failed.h5")
     assert kept.cycle == 3
 
@@ -508,3 +514,14 @@ def test_run_without_matplotlib_succeeds_without_its_plot(tmp_path, capsys, monk
     s = summary(out)
     assert s["status"] == "ok" and "plot" not in s["files"]
     assert not (out / "profiles.png").exists() and (out / "final.h5").is_file()
+
+
+def test_a_reader_that_goes_away_stops_the_listing_quietly():
+    """``spheral scenes | head -1``: the closed pipe ends the command with 141 (as SIGPIPE
+    would) and no error message."""
+    proc = subprocess.Popen([sys.executable, "-m", "spheral.cli", "scenes"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                 # before the interpreter has even started
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert "failed" not in err and "Traceback" not in err, err

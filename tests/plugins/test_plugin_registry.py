@@ -276,6 +276,13 @@ def test_a_plugin_cannot_shadow_a_built_in(fake_site):
     assert plugins.load(SCENES, "Shadow_Scenes:sod")() == {"scene": "tube"}
     with pytest.raises(PluginError, match="no plugin named 'nobody:sod'"):
         plugins.load(SCENES, "nobody:sod")
+    # and by that name where scenes are looked up (spheral run shadow-scenes:sod)
+    from spheral import scenes
+    from spheral.errors import SceneError
+
+    assert scenes.get("shadow-scenes:sod")() == {"scene": "tube"}
+    with pytest.raises(SceneError, match="nobody:sod"):
+        scenes.get("nobody:sod")
 
 
 def test_the_host_is_the_distribution_that_provides_the_package(fake_site):

@@ -274,3 +274,32 @@ def test_wildcard_sum_equals_separate_increments(f0, a, b, m):
         s1.update(ds1, m, 0.0, m)
     scale = np.abs(f0).max() + abs(m) * (np.abs(a).max() + np.abs(b).max()) + 1.0
     np.testing.assert_allclose(wild, f.values, rtol=0, atol=4e-16 * scale)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_subclass_overriding_update_is_checked_by_the_state(compiled, monkeypatch):
+    """A built-in policy checks its own output; a subclass that overrides ``update`` has not
+    said it does, so State snapshots the field, and NaN from it is refused with the field
+    as it was."""
+    from spheral.state.policies import IncrementState
+
+    class Overwrites(IncrementState):
+        def update(self, key, state, derivs, multiplier, t, dt):
+            state[key].values[...] = np.nan
+
+    class ChecksItself(Overwrites):
+        _checks_finite = True        # the subclass takes the check on (and here lies)
+
+    monkeypatch.setattr(sph.State, "compiled_ops", compiled)
+    nl = sph.NodeList("a", n=3, dim=1)
+    nl.mass[:] = [1.0, 2.0, 3.0]
+    state = sph.State()
+    state.enroll(nl.mass, Overwrites())
+    with pytest.raises(sph.NonFiniteError, match="mass"):
+        state.update(sph.StateDerivatives(), 1.0, 0.0, 1.0)
+    assert nl.mass[:].tolist() == [1.0, 2.0, 3.0]
+    # a class that declares the flag itself is trusted, as the built-ins are
+    state = sph.State()
+    state.enroll(nl.mass, ChecksItself())
+    state.update(sph.StateDerivatives(), 1.0, 0.0, 1.0)
+    assert np.isnan(nl.mass[:]).all()
