@@ -1,13 +1,13 @@
 """Contract check of physics packages: do their state, derivatives and policies fit together?
 
 The derivative and replacement conventions of the update policies are string conventions
-(spec: "Derivative Naming Contract"): nothing ties ``"delta velocity gravity|gas"`` to the
+(the derivative naming contract): nothing ties ``"delta velocity gravity|gas"`` to the
 velocity policy except its name. A mismatch would otherwise surface as an error deep inside
 ``State.update`` at the first step, one problem at a time. This module registers the
 packages into a fresh State and StateDerivatives exactly as an integrator does, and reports
 every problem at once, each naming the package, the key and the node list.
 
-Rules checked (the spec's checklist):
+Rules checked:
 
 1. every increment policy (``IncrementState`` and family, and the increment fallback of
    ``ReplaceState``/``ReplaceBoundedState`` used in predictor stages) finds ``"delta <name>"``
@@ -155,7 +155,7 @@ def _policy_problems(name, key, policy, label, state, derivs, deriv_owner):
         if not dkeys:
             on_nl = [k for k in derivs.keys() if k.endswith(KEY_SEPARATOR + nl)]
         if not dkeys and increment.wildcard_derivs:
-            # the spec's rule: the field is left as it is on this node list; legal, but most
+            # Spheral's rule: the field is left as it is on this node list; legal, but most
             # often a derivative that was meant to be enrolled, so say so once, here
             import warnings
 

@@ -38,7 +38,7 @@ def finite(obj):
 
 
 def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goal_time=None):
-    """The content of ``summary.json`` (see DESIGN.md: The command line)."""
+    """The content of ``summary.json`` (the keys are listed in the output guide)."""
     stats = ctrl.run_stats()
     errors = {}
     if problem.errors is not None and error is None:

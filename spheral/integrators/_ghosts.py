@@ -1,5 +1,5 @@
-"""Ghost nodes, boundaries and connectivity of the Integrator (spec: "Boundary and
-Connectivity Interaction").
+"""Ghost nodes, boundaries and connectivity of the Integrator (as Spheral's
+integrator drives them).
 
 Only the work a scene needs: ghosts are created and refreshed only if some package has a
 boundary, and the connectivity map is rebuilt only if some package requires it. The

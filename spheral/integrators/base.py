@@ -1,6 +1,6 @@
 """Integrator: the shared step skeleton every time-integration method runs on.
 
-Spheral splits a time step between two methods (spec: "Step Ownership"):
+Spheral splits a time step between two methods (Spheral's step ownership):
 
 ``Integrator.step(max_time)``
     The public entry point, owned by this base class. It gathers the packages'
@@ -115,10 +115,10 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         A trial stage whose new dt vote is below ``dt_check_frac * dt`` rejects the step
         (default 0.5).
     allow_dt_check : bool, optional
-        Enable that check (default True; Spheral: False, see DESIGN "deliberate changes").
+        Enable that check (default True; Spheral: False, a deliberate change).
     dt_check_multiplier : bool, optional
         Whether the check's new vote carries the retry multiplier, as ``select_dt`` applies
-        it (default True: the spec's and Spheral's rule). Then a retry halves both sides of
+        it (default True: Spheral's rule). Then a retry halves both sides of
         the comparison, and a step whose new vote does not shrink with dt (an event inside
         the step, or a first step whose starting vote had no derivatives behind it) is
         rejected every time until the last try, which goes unchecked at 1/512 of its dt.
@@ -128,7 +128,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         What a package vote below ``dt_min`` does: False (default) fails the step with a
         :class:`~spheral.TimeStepError` naming the votes (the solution has blown up, or
         ``dt_min`` is too large); True raises dt to ``dt_min``, as Spheral does (a step
-        longer than the packages allow). Deliberate change from the spec.
+        longer than the packages allow). Deliberate change from Spheral.
     update_boundary_frequency : int, optional
         Create ghost nodes (and rebuild connectivity) every this many cycles (default 1).
     rigorous_boundaries : bool, optional
@@ -203,7 +203,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     name = "Integrator"
     order = None
     #: Relative tolerance of the domain check after each update (``_check_domain``), or
-    #: None (the default: no check, as the spec). With a number, a thermal energy outside
+    #: None (the default: no check, as in Spheral). With a number, a thermal energy outside
     #: the equation of state's domain by at most this times the field's largest magnitude
     #: on its node list is round-off, set to the edge and counted in
     #: ``stats["domain_clamps"]``; further outside, or any density that is not positive,
@@ -218,7 +218,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     #: A try whose update produces NaN or infinity (:class:`~spheral.NonFiniteError`) is a
     #: failed try, retried with half the multiplier like a rejected one, and after the
     #: last try the StepFailedError names the field, node list and nodes (True, the
-    #: default). False keeps the spec's behaviour: the step fails at the first such try.
+    #: default). False keeps Spheral's behaviour: the step fails at the first such try.
     retry_nonfinite = True
     derivative_evaluations_per_step = None
     implicit = False
@@ -528,7 +528,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             except (DomainError, NonFiniteError) as exc:
                 # an update left the equation of state's domain (domain_tolerance) or
                 # produced NaN/inf: a failed try, retried with a smaller dt unless
-                # retry_nonfinite is off (then the step fails at once, as the spec)
+                # retry_nonfinite is off (then the step fails at once, as in Spheral)
                 if isinstance(exc, NonFiniteError) and not self.retry_nonfinite:
                     raise
                 self._failure_cause = exc

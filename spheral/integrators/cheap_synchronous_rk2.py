@@ -10,7 +10,7 @@ __all__ = ["CheapSynchronousRK2"]
 
 
 class CheapSynchronousRK2(Integrator):
-    """Midpoint RK2 with one derivative evaluation per step (spec: CheapSynchronousRK2).
+    """Midpoint RK2 with one derivative evaluation per step (Spheral's CheapSynchronousRK2Integrator).
 
     The midpoint predictor reuses the previous step's midpoint derivatives instead of
     evaluating derivatives at the beginning of the step; it runs with
@@ -36,7 +36,7 @@ class CheapSynchronousRK2(Integrator):
         y_{n+1} = y_n + \\Delta t\\, f_{n+1/2}
 
     The predictor error is :math:`O(\\Delta t^2)`, so the step is still second order.
-    Deliberate change (DESIGN.md): the dt check uses ``dt_check_frac`` (Spheral hard-codes
+    Deliberate change: the dt check uses ``dt_check_frac`` (Spheral hard-codes
     0.5) and a rejection resets the clock. Spheral ``src/Integrator/CheapSynchronousRK2.cc``.
 
     Examples

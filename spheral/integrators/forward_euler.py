@@ -6,7 +6,7 @@ __all__ = ["ForwardEuler"]
 
 
 class ForwardEuler(Integrator):
-    """First-order explicit Euler step (spec: "Concrete Integrators", ForwardEuler).
+    """First-order explicit Euler step (Spheral's ForwardEulerIntegrator).
 
     One derivative evaluation at the beginning state, one full update. There is no trial
     stage, so no dt check and no rejection.

@@ -7,7 +7,7 @@ __all__ = ["PredictorCorrector"]
 
 
 class PredictorCorrector(Integrator):
-    """Second-order predictor-corrector (spec: "Concrete Integrators", PredictorCorrector).
+    """Second-order predictor-corrector (Spheral's PredictorCorrectorIntegrator).
 
     1. derivatives at the beginning state, kept as an owned copy ``derivs0``;
     2. predictor: full Euler update to the end of the step;

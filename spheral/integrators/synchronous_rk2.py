@@ -6,7 +6,7 @@ __all__ = ["SynchronousRK2"]
 
 
 class SynchronousRK2(Integrator):
-    """Second-order midpoint Runge-Kutta (spec: "Concrete Integrators", SynchronousRK2).
+    """Second-order midpoint Runge-Kutta (Spheral's SynchronousRK2Integrator).
 
     1. derivatives at the beginning state; 2. restore point (owned snapshot);
     3. trial update of the live state by ``dt/2``; 4. derivatives at the midpoint;

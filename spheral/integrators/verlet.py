@@ -8,7 +8,7 @@ __all__ = ["Verlet"]
 
 
 class Verlet(Integrator):
-    """Second-order, symplectic velocity Verlet (spec: "Concrete Integrators", Verlet).
+    """Second-order, symplectic velocity Verlet (Spheral's VerletIntegrator).
 
     1. keep the beginning positions; 2. derivatives at the beginning state; 3. predict the
     midpoint by a half-step update; 4. keep an owned copy of the midpoint state; 5. centred

@@ -1,4 +1,4 @@
-"""Physics: the package contract the integrators drive (spec: "Physics Package Contract")."""
+"""Physics: the package contract the integrators drive (Spheral's Physics interface)."""
 
 import difflib
 

@@ -4,8 +4,8 @@ Entries are keyed by strings. Fields use ``"<field name>|<node list name>"``
 (:meth:`StateBase.key`); a FieldList's policy key is ``"<field name>|*"``. Other objects
 (scalars, arrays, lists, arbitrary objects) are enrolled under a key of the caller's choice.
 
-The copy-like operations, with Spheral's semantics (spec: "Reference Versus Copy
-Semantics"):
+The copy-like operations, with Spheral's semantics of reference versus
+copy:
 
 ``copy()`` / ``copy.copy(state)``
     A new registry referring to the *same* objects (cheap; a second handle).

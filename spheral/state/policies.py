@@ -2,7 +2,7 @@
 
 A policy is attached to a field key when the field is enrolled in a :class:`~spheral.State`.
 ``State.update`` fires every policy once, in dependency order. The standard family
-(spec: "Standard Policy Families") finds its data in the StateDerivatives by name:
+(Spheral's standard policy families) finds its data in the StateDerivatives by name:
 
 ``IncrementState``
     ``f += multiplier * df`` with ``df`` every derivative field on the same node list whose
@@ -240,7 +240,7 @@ class IncrementState(FieldUpdatePolicy):
     wildcard_derivs : bool, optional
         If True, accumulate every derivative field on the same node list whose name starts
         with ``"delta " + name`` (e.g. ``"delta velocity hydro"`` and
-        ``"delta velocity gravity"``), none at all leaving the field as it is (the spec's
+        ``"delta velocity gravity"``), none at all leaving the field as it is (Spheral's
         accumulation over zero matches); if False (default), exactly one must match.
 
     Raises

@@ -22,7 +22,7 @@ _BIG = float(np.finfo(np.float64).max)
 
 
 class BackwardEuler(ImplicitIntegrator):
-    """Implicit theta method for the independent state (spec: "Implicit Integrators").
+    """Implicit theta method for the independent state (Spheral's BackwardEulerIntegrator).
 
     Solves for the end-of-step independent state :math:`x` (the fields of independent
     policies, serialized) such that
@@ -68,7 +68,7 @@ class BackwardEuler(ImplicitIntegrator):
     -----
     First order for :math:`\\beta = 1` and L-stable: on :math:`\\dot y = -\\lambda y` a step
     multiplies :math:`y` by :math:`1/(1 + \\lambda\\Delta t)`, whatever :math:`\\lambda
-    \\Delta t`. Deliberate change (DESIGN.md): Spheral solves :math:`F = 0` with SUNDIALS'
+    \\Delta t`. Deliberate change: Spheral solves :math:`F = 0` with SUNDIALS'
     KINSOL, which scikit-sundae does not offer; here it is
     :func:`scipy.optimize.newton_krylov` (Jacobian-free Newton-Krylov, LGMRES inner
     solver; Knoll & Keyes 2004, J. Comput. Phys. 193, 357). The explicit start-up

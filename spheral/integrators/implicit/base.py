@@ -5,7 +5,7 @@ Implicit methods solve for the *independent* state: the fields whose policies re
 ``State.update_order()`` order into one float64 vector with ``policy.serialize``;
 ``policy.deserialize`` unpacks a candidate vector and ``State.update(...,
 dependent_only=True)`` then recomputes the dependent state; ``policy.serialize_derivatives``
-packs the matching time derivatives in the same layout (spec: "Implicit Integrators").
+packs the matching time derivatives in the same layout (Spheral's implicit integrators).
 """
 
 import math

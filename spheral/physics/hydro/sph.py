@@ -1,7 +1,7 @@
 r"""The SPH hydrodynamics package (Spheral's SPH, Owen 2014 compatible-energy form).
 
 The package is written like any third-party package: it registers its state, derivatives
-and policies, and the integrators know nothing of it. Registration (the spec's
+and policies, and the integrators know nothing of it. Registration (Spheral's
 "Registration Example: SPH-Like Packages"), per fluid node list:
 
 =============================  ============================================================
