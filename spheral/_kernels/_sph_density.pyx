@@ -60,6 +60,7 @@ cdef struct _Density:
     double* rho
     double* wsum
     double* etawsum
+    double* moment              # the ideal-H zeroth moment, one node list only, or NULL
     bint scatter
     const unsigned char* ghost  # rows that take no pair sums (blocked passes), or NULL
 
@@ -106,6 +107,7 @@ cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept no
     cdef double* rho = A.rho
     cdef double* wsum = A.wsum
     cdef double* etawsum = A.etawsum
+    cdef double* moment = A.moment
     cdef bint scatter = A.scatter
     cdef const unsigned char* ghost = A.ghost
     cdef double sink[3]                 # node-j sums of rows that take none (never read)
@@ -149,6 +151,11 @@ cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept no
             jw[0] += w[2 * p + 1]
             sew += eta[2 * p] * dw[2 * p]
             je[0] += eta[2 * p + 1] * dw[2 * p + 1]
+            if moment != NULL:
+                # zeroth_moment_sum's additions, in its order (the same pairs and blocks)
+                moment[i] += fabs(dw[2 * p])
+                if ghost == NULL or not ghost[j]:
+                    moment[j] += fabs(dw[2 * p + 1])
             if lidi == lid[j]:
                 if scatter:
                     sr += m[j] * w[2 * p + 1] * det[j]
@@ -202,7 +209,7 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
                 const int64_t[::1] list_id,
                 double[::1] rho, double[::1] wsum, double[::1] etawsum, bint scatter=False,
                 bint zero=False, double[::1] det_out=None, blocks=None, ghost_rows=None,
-                int nthreads=1):
+                int nthreads=1, double[::1] moment=None):
     """Pair sums for the SPH density and the grad-h correction (self terms excluded).
 
     Accumulates ``wsum_i += w(eta_i)``, ``etawsum_i += eta_i w'(eta_i)`` and (same node
@@ -216,6 +223,11 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     With ``blocks`` (``spheral._kernels._pair_blocks.pair_blocks``) the pass runs block by
     block on up to ``nthreads`` threads with the same sums for any thread count; the rows
     flagged in ``ghost_rows`` take no pair sums.
+
+    ``moment`` (length n), when given, also receives the ideal-H zeroth moment of
+    :func:`zeroth_moment_sum` from the same kernel values, bit for bit what that pass gives
+    (set to 0 first with ``zero``). Only for pairs within one node list: it has no
+    cross-list weights.
     """
     cdef Py_ssize_t n = x.shape[0], npairs = pi.shape[0]
     cdef _Density A
@@ -234,6 +246,11 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
             memset(&rho[0], 0, n * sizeof(double))
             memset(&wsum[0], 0, n * sizeof(double))
             memset(&etawsum[0], 0, n * sizeof(double))
+    if moment is not None:
+        _check_rows("moment", moment.shape[0], n)
+        if zero and n > 0:
+            with nogil:
+                memset(&moment[0], 0, n * sizeof(double))
     cdef bint own_det = det_out is None
     if not own_det:
         _check_rows("det_out", det_out.shape[0], n)
@@ -258,6 +275,7 @@ def density_sum(const int64_t[::1] pi, const int64_t[::1] pj, int dim, int kind,
     A.rho = &rho[0]
     A.wsum = &wsum[0]
     A.etawsum = &etawsum[0]
+    A.moment = &moment[0] if moment is not None else NULL
     A.scatter = scatter
     _sched_of(&S, blocks, ghost_rows, nthreads, n, npairs, "_sph.density_sum", &A.ghost)
     cdef _DensityJob J

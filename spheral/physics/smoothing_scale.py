@@ -412,6 +412,8 @@ class SmoothingScale(Physics):
         self._newH = {}
         self._moment = {}
         self._moment_buffer = None     # flat zeroth moments, reused across calls
+        self._fused = None             # (layout, moments) its hydro package's pass filled
+        self._fused_buffer = None
 
     def label(self):
         return f"SmoothingScale({self.method})"
@@ -462,13 +464,46 @@ class SmoothingScale(Physics):
 
         return layout_of(db, db.connectivity_map)
 
+    def fused_moment_buffer(self, lay, kernel):
+        """The buffer a hydro package's density pass may fill with this package's zeroth
+        moments, for the layout ``lay`` and the package's ``kernel``, or None when it may
+        not (another method, several node lists, whose moments carry cross-list weights,
+        or another kernel).
+
+        The contract: the hydro package owns this package (as its post-subpackage) and
+        fills the buffer in the same derivative evaluation, from the positions and H this
+        package's :meth:`evaluate_derivatives` then reads, with the kernel values of
+        ``zeroth_moment_sum`` (``spheral._kernels._sph.density_sum(moment=...)``). The
+        next :meth:`evaluate_derivatives` on that layout takes the moments from it instead
+        of its own pair pass, once; any other evaluation runs its own pass.
+        """
+        self._fused = None
+        if (self.method != "ideal" or not lay.single or kernel.kind != self.kernel.kind
+                or kernel.norm != self.kernel.norm):
+            return None
+        n = lay.n_total
+        buf = self._fused_buffer
+        if buf is None or buf.shape != (n,):
+            buf = self._fused_buffer = np.empty(n)
+        self._fused = (lay, buf)
+        return buf
+
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         if self.method == "fixed":
             return
         ideal = self.method == "ideal"
         lay = self._layout(db)
         direct = None
-        if ideal:
+        fused, self._fused = self._fused, None
+        if ideal and fused is not None and fused[0] is lay:
+            # the hydro's density pass summed them: into the field, as the own pass would
+            moment = fused[1]
+            f = self._moment.get(lay.lists[0].name)
+            if f is not None and f.node_list is lay.lists[0]:
+                direct = f.overwrite()
+                direct[...] = moment
+                moment = direct
+        elif ideal:
             if lay.single:
                 f = self._moment.get(lay.lists[0].name)
                 if f is not None and f.node_list is lay.lists[0]:

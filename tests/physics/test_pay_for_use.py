@@ -78,17 +78,34 @@ def test_conduction_pass_runs_only_with_a_conductivity(monkeypatch):
     assert counter.calls == integ.stats["derivative_evaluations"] > 0   # once an evaluation
 
 
+class _FusedMoments:
+    """Counts the density passes that also sum the zeroth moments (SPH.fuse_moments)."""
+
+    def __init__(self, monkeypatch):
+        from spheral.physics.hydro import sph as sph_module
+
+        self.calls = 0
+        inner = sph_module._sph.density_sum
+
+        def counted(*args, **kwargs):
+            self.calls += kwargs.get("moment") is not None
+            return inner(*args, **kwargs)
+
+        monkeypatch.setattr(sph_module._sph, "density_sum", counted)
+
+
 def test_smoothing_scale_pass_runs_only_when_h_evolves(monkeypatch):
     from spheral.physics import smoothing_scale
 
     nodes = _Counter(monkeypatch, smoothing_scale._smoothing, "smoothing_nodes")
     moments = _Counter(monkeypatch, smoothing_scale._sph, "zeroth_moment_sum")
+    fused = _FusedMoments(monkeypatch)
     _registered(*_one(_lattice(h_update="fixed")))
-    assert nodes.calls == moments.calls == 0
+    assert nodes.calls == moments.calls == fused.calls == 0
     _registered(*_one(_lattice(h_update="integrate")))
-    assert nodes.calls > 0 and moments.calls == 0       # the rate needs no moments
+    assert nodes.calls > 0 and moments.calls == fused.calls == 0    # the rate needs none
     _, _, integ = _registered(*_one(_lattice(h_update="ideal")))
-    assert moments.calls > 0
+    assert moments.calls + fused.calls > 0
 
 
 def test_ghost_culling_runs_only_when_asked(monkeypatch):

@@ -222,6 +222,10 @@ class SPH(Physics):
         self.correct_velocity_gradient = bool(correct_velocity_gradient)
         self.conductivity = _check_number("conductivity", conductivity, 0.0)
         self.smoothing_scale = SmoothingScale(kernel, h_update, relaxation=h_relaxation)
+        #: Sum the smoothing-scale package's ideal-H zeroth moments in the density pass of
+        #: each derivative evaluation (one node list; the same values bit for bit) instead
+        #: of a pair pass of their own.
+        self.fuse_moments = True
         self._pre_subpackages.append(Q)
         self._post_subpackages.append(self.smoothing_scale)
         self.requires_reinitialize_ghosts = density_update == "rigorous_sum" or self.gradh
@@ -480,14 +484,17 @@ class SPH(Physics):
         """Sum the density (``"rigorous_sum"``) and the grad-h correction at the current positions."""
         if not self.requires_reinitialize_ghosts:
             return False
-        self.update_density_and_omega(db)
+        self.update_density_and_omega(db, fuse=self.fuse_moments)
         return True
 
-    def update_density_and_omega(self, db, cm=None):
+    def update_density_and_omega(self, db, cm=None, fuse=False):
         """Recompute (per the options) mass density, pressure, sound speed and Omega.
 
         Uses ``cm`` (default ``db.connectivity_map``) at the current positions and H;
-        internal nodes only (ghost values are refreshed by the boundaries).
+        internal nodes only (ghost values are refreshed by the boundaries). With ``fuse``
+        (from :meth:`initialize`, in a derivative evaluation) the pass also sums the
+        smoothing-scale package's zeroth moments for its :meth:`evaluate_derivatives`
+        (:meth:`SmoothingScale.fused_moment_buffer`).
         """
         cm = db.connectivity_map if cm is None else cm
         lay = self._layout(db, cm)
@@ -501,10 +508,16 @@ class SPH(Physics):
             x, H, m = lay.gather(HFN.position), lay.gather(HFN.H), lay.gather(HFN.mass)
         H = H.reshape(n, D * D)
         rho, wsum, ewsum, det, none, sched, segments, generic = rec[1:]
+        # the smoothing-scale package's zeroth moments come from the same kernel values
+        # (SmoothingScale.fused_moment_buffer), when it is this package's and may take them
+        moment = self.smoothing_scale.fused_moment_buffer(lay, self.kernel) if fuse else None
+        if not fuse:
+            self.smoothing_scale._fused = None        # moments of other positions: not taken
         # scatter form: each neighbour's mass spread with its own h, as Spheral's
         # src/SPH/computeSPHSumMassDensity.cc; the pair pass zeroes the accumulators
         _sph.density_sum(pi, pj, D, self.kernel.kind, self.kernel.norm, x, H, m, lay.list_id,
-                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det, **sched)
+                         rho, wsum, ewsum, scatter=True, zero=True, det_out=det,
+                         moment=moment, **sched)
         rigorous = self.density_update == "rigorous_sum"
         for s, ni, nl, form, fields in segments:
             # rho = clip(pairs + m w(0) det H, rho_min, rho_max); Omega of the grad-h sums;
