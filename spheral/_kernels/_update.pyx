@@ -308,6 +308,9 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
     monotone = policy.weighting == "monotone"
     if refresh is not None and nl._n_ghost:
         refresh([vel, f] if monotone else [vel])
+    u = f._data if monotone else None
+    if policy.weighting == "predicted":
+        u = policy.predicted_energies([f], [rate], m)[0]._data
     out = policy._rate_buffer(n_total)
     # looked up on _sph at each call, where the benchmarks time it as the energy pass
     sched = _threads._at_most_now(pairs.schedule)
@@ -316,7 +319,7 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
                               zero=True, eps=f._data[:nl._n_internal], multiplier=m,
                               blocks=sched["blocks"], ghost_rows=sched["ghost_rows"],
                               nthreads=sched["nthreads"],
-                              u=f._data if monotone else None) < 0
+                              u=u) < 0
 
 
 def apply_compiled(list order, object state, object derivs, double multiplier, double t,

@@ -132,7 +132,7 @@ class Noh(Scene):
         Option("goal_time", 0.6, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
         Option("energy_weighting", "monotone", str, "split of each pair's work in the "
-               "compatible energy", ("monotone", "dudt")),
+               "compatible energy", ("monotone", "predicted", "dudt")),
         Option("r_min", 0.05, float, "inner radius of the error norms", low=0.0),
         Option("r_max", 0.35, float, "outer radius of the error norms", low=0.0),
         Option("walls", True, as_bool, "reflecting walls on the coordinate planes (the half "

@@ -214,7 +214,7 @@ class Sedov(Scene):
                "1 with density_update=sum removes the multi-D lattice jets)", low=0.0),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
         Option("energy_weighting", "monotone", str, "split of each pair's work in the "
-               "compatible energy", ("monotone", "dudt")),
+               "compatible energy", ("monotone", "predicted", "dudt")),
         Option("h_relaxation", 1.0, float, "fraction of the ideal-H rule's change of h taken "
                "per replacement (0.8 stops the centre node's two-cycle under SynchronousRK2)",
                low=0.0, strict_low=True, high=1.0),

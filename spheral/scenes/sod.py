@@ -41,7 +41,7 @@ class Sod(Scene):
         Option("goal_time", 0.2, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
         Option("energy_weighting", "monotone", str, "split of each pair's work in the "
-               "compatible energy", ("monotone", "dudt")),
+               "compatible energy", ("monotone", "predicted", "dudt")),
         Option("density_update", "rigorous_sum", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),
     )

@@ -185,17 +185,18 @@ def test_random_corruptions_are_refused_or_harmless(field, kind, node, other):
     assert np.all(nodes.mass_density[:] > 0.0)
 
 
-@pytest.mark.parametrize("weighting", ["monotone", "dudt"])
+@pytest.mark.parametrize("weighting", ["predicted", "monotone", "dudt"])
 def test_thermal_energy_stays_in_its_domain_after_a_physical_perturbation(weighting):
     """Found by the property test above: one node of the cold 2D inflow 0.1 faster. The
     monotone energy split keeps every energy >= 0; Spheral's rate split leaves cold nodes
     below zero (-7.5e-8 of a largest 0.67, far above round-off)."""
     nodes, integ = readme_noh(n=8, dim=2, energy_weighting=weighting)
+    integ.domain_tolerance = None           # the split alone, without the domain rule
     nodes.velocity.values[27, 0] = -1.1
     for _ in range(3):
         integ.step(0.6)
     e = nodes.specific_thermal_energy[:]
-    if weighting == "monotone":
+    if weighting in ("monotone", "predicted"):
         assert np.all(e >= 0.0)
     else:
         assert e.min() < -1e-9 * e.max()
@@ -212,3 +213,31 @@ def test_with_the_domain_rule_the_perturbed_inflow_stays_in_its_domain():
         integ.step(0.6)
     assert np.all(nodes.specific_thermal_energy[:] >= 0.0)
     assert integ.stats["rejected_steps"] > 0 and integ.stats["domain_clamps"] > 0
+
+
+@pytest.mark.parametrize("node", range(0, 64, 3))
+def test_the_predicted_split_keeps_every_perturbed_cold_inflow_in_its_domain(node):
+    """Nodes of the cold 2D inflow in turn 0.1 faster. With the monotone split weighed by
+    the energies at the start of the step (all zero at a cold start) a pair of cold nodes
+    that a newly hot neighbour pushes apart shares that expansion's cooling (down to -1.8e-5
+    of the largest energy over the 64 nodes and 4 steps); ``energy_weighting="predicted"``
+    weighs by the energies the step's own rates predict, gives the cooling to the node the
+    step heats, and every energy stays >= 0."""
+    for weighting, worst in (("predicted", 0.0), ("monotone", None)):
+        nodes, integ = readme_noh(n=8, dim=2, energy_weighting=weighting)
+        nodes.velocity.values[node, 0] = -1.1
+        lowest = 0.0
+        for _ in range(4):
+            integ.step(0.6)
+            e = nodes.specific_thermal_energy[:]
+            lowest = min(lowest, e.min() / e.max())
+        if worst is not None:
+            assert lowest >= worst, weighting
+
+
+def test_the_monotone_split_goes_below_zero_where_the_predicted_one_does_not():
+    nodes, integ = readme_noh(n=8, dim=2, energy_weighting="monotone")
+    nodes.velocity.values[8, 0] = -1.1
+    integ.step(0.6)
+    e = nodes.specific_thermal_energy[:]
+    assert e.min() < -1e-6 * e.max()

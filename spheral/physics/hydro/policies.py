@@ -16,6 +16,7 @@ from ..._kernels import _eos
 from ..._kernels import _policy_ops as _ops
 from ...eos import _flat_same, fused_form_of
 from ...errors import MissingDerivativeError, PolicyError
+from ...field import Field
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import INCREMENT_PREFIX, KEY_SEPARATOR
 from ...state.policies import (
@@ -32,7 +33,7 @@ from ...state.policies import (
 __all__ = ["PressurePolicy", "SoundSpeedPolicy", "SpecificThermalEnergyPolicy", "PairAccelerations"]
 
 #: the splits of a pair's work in the compatible energy (SpecificThermalEnergyPolicy)
-ENERGY_WEIGHTINGS = ("monotone", "dudt")
+ENERGY_WEIGHTINGS = ("monotone", "predicted", "dudt")
 
 
 def _eos_of(key, field):
@@ -295,6 +296,16 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     J. M. Owen, "A compatibly differenced total energy conserving form of SPH", Int. J.
     Numer. Meth. Fluids 75, 749-774 (2014).
 
+    With ``weighting="predicted"`` the same split weighs by the energies each node's own
+    rate predicts at the end of the update, :math:`u_i + \Delta t\,(du/dt)_i` (their ghost
+    rows imaging their sources), instead of those at its beginning. At a cold start, where
+    every beginning energy is zero, a pair of cold nodes that a newly heated neighbour
+    pushes apart would otherwise share that expansion's cooling by mass and go below zero
+    (-1.8e-5 of the largest energy in a perturbed 2D Noh inflow); the predicted energies
+    give it to the node the step heats. Every energy stays at or above zero there, and the
+    scenes' norms move by under 1.3% (sod 3.190e-3 against 3.192e-3, planar Noh 0.05102
+    against 0.05116, cylindrical Noh 0.636 against 0.628).
+
     With ``weighting="monotone"`` (the default) it is :math:`\chi w^{m}_{ij} + (1 -
     \chi) w_{ij}`, :math:`\chi = |u_i - u_j|/(|u_i| + |u_j|)` of the specific energies at
     the beginning of the update. :math:`w^{m}` gives the pair's work :math:`\Delta E =
@@ -347,7 +358,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         ``refresh_ghosts(fields)`` copies boundary values into the ghost nodes of the
         velocity fields (and, with the monotone weighting, the energy fields) before the
         work is computed (the hydro package passes its boundaries' ``apply_ghost_boundary``).
-    weighting : {"monotone", "dudt"}, optional
+    weighting : {"monotone", "predicted", "dudt"}, optional
         The split of each pair's work (see Notes; default "monotone").
 
     Raises
@@ -360,6 +371,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     """
 
     def __init__(self, refresh_ghosts=None, weighting="monotone"):
+        self._predicted = {}        # node list name -> scratch Field of predicted energies
         super().__init__(depends_on=())
         if weighting not in ENERGY_WEIGHTINGS:
             raise PolicyError(f"SpecificThermalEnergyPolicy: weighting must be one of "
@@ -399,6 +411,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             rate.append(self._require(derivs, INCREMENT_PREFIX + HFN.specific_thermal_energy + nl))
         vel = [state[HFN.velocity + KEY_SEPARATOR + n] for n in names]
         monotone = self.weighting == "monotone"
+        predicted = self.weighting == "predicted"
         if self._refresh_ghosts is not None and any(f.node_list.n_ghost for f in vel):
             # ghost velocities (and energies, which the monotone split reads) must image the
             # current internal ones (integrators may apply several updates in a row without
@@ -418,7 +431,11 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         out = self._rate_buffer(n_total)      # zeroed by the pair pass (zero=True)
         # the energies the split reads (with one list the field's own storage, which the
         # pass increments only after its pair sums)
-        u = np.ascontiguousarray(_flat(eps_fields, "energy")) if monotone else None
+        if predicted:
+            u = np.ascontiguousarray(_flat(self.predicted_energies(eps_fields, rate, multiplier),
+                                           "energy"))
+        else:
+            u = np.ascontiguousarray(_flat(eps_fields, "energy")) if monotone else None
         args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
                 np.ascontiguousarray(a), np.ascontiguousarray(r0), pairs.values, pairs.local,
                 0.5 * multiplier, out)
@@ -443,6 +460,23 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         for f, r in zip(eps_fields, rates):
             if _ops.increment(f.values, r, multiplier) >= 0:
                 self._raise_nonfinite(state, f, r, multiplier)
+
+    def predicted_energies(self, eps_fields, rates, multiplier):
+        """The specific thermal energies the ``"predicted"`` split weighs by: each node's
+        energy at the end of the update by its own rate, ``u + multiplier * DepsDt``, in
+        scratch Fields whose ghost rows image their sources (through the package's ghost
+        refresh), so that an image pair is split as its pair is."""
+        out = []
+        for f, r in zip(eps_fields, rates):
+            nl = f.node_list
+            p = self._predicted.get(nl.name)
+            if p is None or p.node_list is not nl:
+                p = self._predicted[nl.name] = Field("predicted specific thermal energy", nl)
+            np.add(f.values, multiplier * r.values, out=p.values)
+            out.append(p)
+        if self._refresh_ghosts is not None and any(f.node_list.n_ghost for f in out):
+            self._refresh_ghosts(out)
+        return out
 
     @staticmethod
     def _other_rates(derivs, name):

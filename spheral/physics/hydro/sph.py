@@ -83,11 +83,13 @@ class SPH(Physics):
     compatible_energy : bool, optional
         Owen (2014) compatibly differenced energy (default True): total energy is
         conserved to round-off.
-    energy_weighting : {"monotone", "dudt"}, optional
+    energy_weighting : {"monotone", "predicted", "dudt"}, optional
         How the compatible energy splits each pair's work between its two nodes:
         "monotone" (default) moves their specific energies towards each other where they
-        differ, so a cold node is not cooled below zero next to a hot one; "dudt" is
-        Spheral's split by the energy rates (see :class:`SpecificThermalEnergyPolicy`).
+        differ, so a cold node is not cooled below zero next to a hot one; "predicted" does
+        so with the energies the step's own rates predict at its end, which also holds at a
+        cold start; "dudt" is Spheral's split by the energy rates (see
+        :class:`SpecificThermalEnergyPolicy`).
     gradh : bool, optional
         Grad-h correction :math:`\Omega_i` (default True).
     xsph : bool, optional
