@@ -202,19 +202,18 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
 
     name = "Integrator"
     order = None
-    #: Relative tolerance of the domain check after each update (``_check_domain``), or
-    #: None (the default: no check, as in Spheral). With a number, a thermal energy outside
-    #: the equation of state's domain by at most this times the field's largest magnitude
-    #: on its node list is round-off, set to the edge and counted in
-    #: ``stats["domain_clamps"]``; further outside, or any density that is not positive,
-    #: it fails the try (DomainError), which is retried with a smaller dt. Off by default: the monotone split of the compatible
-    #: energy keeps a cold node out of a hot neighbour's cooling, but a pair of nodes at
-    #: zero energy (the cold start of the Noh problem) whose time-centred velocities
-    #: recede after the viscosity stopped their approach still shares a cooling between
-    #: them (-1.7e-5 of the largest energy in the first step of a perturbed 2D inflow,
-    #: falling only in proportion to dt: -1.2e-8 at dt = 1e-5), which the check would
-    #: turn into ten failed tries and a failed run. 1e-10 is the suggested value.
-    domain_tolerance = None
+    #: Relative tolerance of the domain check after each update (``_check_domain``;
+    #: default 1e-10), or None (no check, as in Spheral). A thermal energy outside the
+    #: equation of state's domain by at most this times the field's largest magnitude on
+    #: its node list is round-off: it is set to the edge and counted in
+    #: ``stats["domain_clamps"]``. Further outside, or any density that is not positive,
+    #: the update is a failed try (DomainError), retried with a smaller dt like a
+    #: non-finite value; after the last try the StepFailedError names the field, node
+    #: list and nodes. Deliberate change from Spheral, which lets such values through. It
+    #: rests on the compatible energy's "predicted" split (SPH's default), which keeps the
+    #: thermal energy >= 0 where the split by the step's beginning energies does not (a
+    #: cold start).
+    domain_tolerance = 1e-10
     #: A try whose update produces NaN or infinity (:class:`~spheral.NonFiniteError`) is a
     #: failed try, retried with half the multiplier like a rejected one, and after the
     #: last try the StepFailedError names the field, node list and nodes (True, the

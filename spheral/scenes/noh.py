@@ -131,7 +131,7 @@ class Noh(Scene):
                low=0.0),
         Option("goal_time", 0.6, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
-        Option("energy_weighting", "monotone", str, "split of each pair's work in the "
+        Option("energy_weighting", "predicted", str, "split of each pair's work in the "
                "compatible energy", ("monotone", "predicted", "dudt")),
         Option("r_min", 0.05, float, "inner radius of the error norms", low=0.0),
         Option("r_max", 0.35, float, "outer radius of the error norms", low=0.0),

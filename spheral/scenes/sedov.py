@@ -27,7 +27,7 @@ removes both: the summed density the clumps (an integrated density does not see 
 crowd together), the conductivity the jets (it spreads the spike's entropy to the
 neighbours of each hot node, so no lattice line keeps it). The price is a shock that leads
 by about one h at low resolution. Measured with CubicSpline, one node per h, to the goal
-time, with the SPH package's default monotone split of the compatible energy: nodes beyond
+time, with the monotone split of the compatible energy (``energy_weighting="monotone"``): nodes beyond
 1.1 R moving faster than a tenth of the post-shock speed / largest density over the exact
 peak / binned half-maximum radius over R --
 
@@ -213,7 +213,7 @@ class Sedov(Scene):
         Option("conductivity", 0.0, float, "artificial conductivity coefficient (Price 2008; "
                "1 with density_update=sum removes the multi-D lattice jets)", low=0.0),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
-        Option("energy_weighting", "monotone", str, "split of each pair's work in the "
+        Option("energy_weighting", "predicted", str, "split of each pair's work in the "
                "compatible energy", ("monotone", "predicted", "dudt")),
         Option("h_relaxation", 1.0, float, "fraction of the ideal-H rule's change of h taken "
                "per replacement (0.8 stops the centre node's two-cycle under SynchronousRK2)",

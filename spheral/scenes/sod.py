@@ -40,7 +40,7 @@ class Sod(Scene):
         Option("cfl", 0.5, float, "Courant factor", low=0.0, strict_low=True),
         Option("goal_time", 0.2, float, "end time", low=0.0, strict_low=True),
         Option("compatible_energy", True, as_bool, "compatible energy update"),
-        Option("energy_weighting", "monotone", str, "split of each pair's work in the "
+        Option("energy_weighting", "predicted", str, "split of each pair's work in the "
                "compatible energy", ("monotone", "predicted", "dudt")),
         Option("density_update", "rigorous_sum", str, "mass density update",
                ("rigorous_sum", "sum", "integrate")),

@@ -146,8 +146,13 @@ def test_cli_bench_quick_subset_of_the_conduction_case(tmp_path, capsys):
     assert not list(tmp_path.glob("*.png"))
 
 
-def test_cli_bench_failures_set_the_exit_status_and_are_reported(tmp_path, capsys):
-    # a Courant factor of 2 blows the tube up: that run fails, and the others are kept
+def test_cli_bench_failures_set_the_exit_status_and_are_reported(tmp_path, capsys,
+                                                               monkeypatch):
+    # a Courant factor of 2 blows the tube up (without the domain rule, which would retry
+    # its steps until they hold): that run fails, and the others are kept
+    import spheral as sph
+
+    monkeypatch.setattr(sph.Integrator, "domain_tolerance", None)
     code, out, _ = run(capsys, "bench", "--scenes", "sod", "--quick", "--n", "200",
                          "--integrators", "ForwardEuler", "--cfl", "0.25", "2",
                          "--no-plot", "--out", str(tmp_path))

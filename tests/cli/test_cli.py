@@ -482,9 +482,10 @@ def test_out_with_an_earlier_run_is_refused_unless_overwrite(tmp_path, capsys, o
     assert summary(out)["status"] == "ok"
 
 
-def test_a_blown_up_run_keeps_its_last_votes_in_the_summary(tmp_path, capsys):
-    """spheral run sod --set cfl=2 --set integrator=ForwardEuler: the summary says which
-    vote stalled it (package, limit, node, dt)."""
+def test_a_blown_up_run_keeps_its_last_votes_in_the_summary(tmp_path, capsys, monkeypatch):
+    """spheral run sod --set cfl=2 --set integrator=ForwardEuler without the domain rule:
+    the summary says which vote stalled it (package, limit, node, dt)."""
+    monkeypatch.setattr(sph.Integrator, "domain_tolerance", None)
     out = tmp_path / "blowup"
     with pytest.warns(sph.SpheralWarning, match="cfl"):
         code, _, err = run(capsys, "run", "sod", "--set", "cfl=2", "--set",

@@ -23,6 +23,7 @@ def test_sod_blowup_names_the_vote_that_stalled_the_clock():
         problem = scenes.load("sod", cfl=2.0, integrator="ForwardEuler",
                               kernel="WendlandC4").build()
     integ = problem.integrator
+    integ.domain_tolerance = None       # without the domain rule (which rescues this run)
     with pytest.raises(sph.StepFailedError) as info:
         while integ.current_time < problem.goal_time:
             integ.step(problem.goal_time)
@@ -102,3 +103,18 @@ def test_implicit_method_and_cfl_at_most_one_do_not_warn():
         hydro = next(p for p in problem.integrator.packages if p.label() == "SPH")
         hydro.cfl = 3.0
         sph.BackwardEuler(problem.db, [hydro])
+
+
+def test_with_the_domain_rule_the_same_tube_is_retried_instead_of_blowing_up():
+    """The default domain rule makes every try that would leave the thermal energy below
+    zero a failed try: the Courant factor 2 run above then completes, with its tries
+    retried at smaller steps (and its accuracy lost, which the cfl warning announces)."""
+    with pytest.warns(SpheralWarning, match="cfl = 2.0 > 1"):
+        problem = scenes.load("sod", n=100, cfl=2.0, integrator="ForwardEuler").build()
+    integ = problem.integrator
+    assert integ.domain_tolerance == 1e-10
+    while integ.current_time < problem.goal_time * (1 - 1e-12):
+        integ.step(problem.goal_time)
+    nodes = problem.db.node_lists[0]
+    assert nodes.specific_thermal_energy[:].min() >= 0.0
+    assert integ.stats["rejected_steps"] > 0

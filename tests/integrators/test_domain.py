@@ -1,4 +1,4 @@
-"""The run-time domain rule (Integrator.domain_tolerance, off by default): an update that
+"""The run-time domain rule (Integrator.domain_tolerance, 1e-10 by default): an update that
 leaves the equation of state's domain by round-off is clamped and counted, by more is a
 failed try retried with a smaller dt, and an EOS floor raises low values to it."""
 
@@ -49,11 +49,14 @@ def _problem(eps, rate, vote, tol, eps_floor=None):
     return nl, integ
 
 
-def test_off_by_default_the_update_is_the_spec_s():
+def test_on_by_default_and_none_keeps_the_spec_s_update():
+    assert sph.Integrator.domain_tolerance == sph.ForwardEuler.domain_tolerance == 1e-10
     nl, integ = _problem([1.0, 1e-3, 1.0], rate=1.0, vote=0.01, tol=None)
-    assert sph.ForwardEuler.domain_tolerance is None
     integ.step(1.0)
     assert nl.specific_thermal_energy[1] == pytest.approx(1e-3 - 0.01)   # negative, kept
+    nl, integ = _problem([1.0, 1e-3, 1.0], rate=1.0, vote=0.01, tol=1e-10)
+    integ.step(1.0)                                   # retried until it holds
+    assert nl.specific_thermal_energy[:].min() >= 0.0 and integ.stats["rejected_steps"] > 0
 
 
 def test_round_off_below_the_domain_is_clamped_and_counted():

@@ -12,8 +12,9 @@ import spheral as sph
 from spheral.integrators import SpheralWarning
 
 
-def readme_noh(n=100, dim=1, walls=True, energy_weighting="monotone"):
-    """The README's planar Noh set-up (2D: a small lattice with two walls)."""
+def readme_noh(n=100, dim=1, walls=True, energy_weighting=None):
+    """The README's planar Noh set-up (2D: a small lattice with two walls); the energy split
+    SPH's default unless given."""
     kernel = sph.kernels.NBSpline(5, dim=dim)
     if dim == 1:
         x = ((np.arange(n) + 0.5) / n)[:, None]
@@ -29,8 +30,8 @@ def readme_noh(n=100, dim=1, walls=True, energy_weighting="monotone"):
     nodes.velocity.values[:, 0] = -1.0
     nodes.H.values[...] = np.eye(dim)[None] / (1.35 * dx)
     db = sph.DataBase([nodes])
-    hydro = sph.SPH(db, kernel=kernel, cfl=0.5, compatible_energy=True,
-                    energy_weighting=energy_weighting)
+    split = {} if energy_weighting is None else {"energy_weighting": energy_weighting}
+    hydro = sph.SPH(db, kernel=kernel, cfl=0.5, compatible_energy=True, **split)
     if walls:
         for k in range(dim):
             hydro.append_boundary(sph.ReflectingBoundary(point=(0.0,) * dim,
@@ -225,6 +226,7 @@ def test_the_predicted_split_keeps_every_perturbed_cold_inflow_in_its_domain(nod
     step heats, and every energy stays >= 0."""
     for weighting, worst in (("predicted", 0.0), ("monotone", None)):
         nodes, integ = readme_noh(n=8, dim=2, energy_weighting=weighting)
+        integ.domain_tolerance = None       # the split alone
         nodes.velocity.values[node, 0] = -1.1
         lowest = 0.0
         for _ in range(4):
@@ -237,6 +239,7 @@ def test_the_predicted_split_keeps_every_perturbed_cold_inflow_in_its_domain(nod
 
 def test_the_monotone_split_goes_below_zero_where_the_predicted_one_does_not():
     nodes, integ = readme_noh(n=8, dim=2, energy_weighting="monotone")
+    integ.domain_tolerance = None
     nodes.velocity.values[8, 0] = -1.1
     integ.step(0.6)
     e = nodes.specific_thermal_energy[:]

@@ -109,14 +109,16 @@ def test_noh_planar_reproduces_spheral_reference(integrator):
             assert abs(ours / theirs - 1.0) < 0.05, (field, ours, theirs)
 
 
+@pytest.mark.parametrize("weighting", ["predicted", "monotone"])
 @pytest.mark.parametrize("integrator", SECOND_ORDER)
-def test_noh_planar_monotone_split_against_spheral(integrator):
-    """The default (monotone) energy split against Spheral's norms. Density, velocity and h
+def test_noh_planar_monotone_split_against_spheral(integrator, weighting):
+    """The monotone energy split (the default, weighed by the predicted energies, and by
+    the beginning ones) against Spheral's norms. Density, velocity and h
     at most 5% above (measured: density L1 0.95-0.98 of Spheral's, velocity 1.02-1.04, h
     <= 1.014); the shock's heating reaches one more node ahead of the front, so the
     thermal energy and pressure norms are up to 25% above (measured L1 1.19-1.21 and
     1.15-1.17)."""
-    norms = planar(integrator)["norms"]
+    norms = planar(integrator, energy_weighting=weighting)["norms"]
     for field, ref in SPHERAL_SPH_NORMS.items():
         bound = 1.25 if field in ("eps", "P") else 1.05
         for ours, theirs in zip(norms[field], ref):
@@ -250,7 +252,7 @@ def test_noh_cylindrical_post_shock_density():
 #   error   -47.9%  -41.4%  -29.0%  -21.5%  -14.5%  -10.9%  -8.8%
 #   n (64 - rho)    368     424     445     440     444     446     450
 #   eps     0.587   0.617   0.570   0.542   0.526   0.518   0.514   (exact 0.5; |vr| < 0.03)
-# With the default monotone split: rho 36.61, 41.67, 48.02 (-42.8%, -34.9%, -25.0%) and
+# With the monotone split: rho 36.61, 41.67, 48.02 (-42.8%, -34.9%, -25.0%) and
 # eps 0.600, 0.573, 0.544 at n = 12, 16, 24.
 # The shock (radial velocity -1/2) leads r_s = 0.2 by 0.83-0.92 initial lattice spacings at
 # every n -- a lead it takes while it forms at the walls (0.37 spacings at t = 0.05, 0.7 at

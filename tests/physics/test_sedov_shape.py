@@ -8,7 +8,7 @@ of nodes along the lattice diagonal (43 nodes ahead at n = 40, 108 at n = 80); t
 density with the artificial conductivity (FIXED) removes it. The tests of FIXED fail
 without either option. Spheral's rate split of the compatible energy also piled the jet's
 flanks into clumps (3.4x the exact peak at n = 40, 9.6x at n = 80; 1.05x and 1.70x with the
-default monotone split) and drives cold gas below zero energy in Spheral's own 3D set-up."""
+monotone split) and drives cold gas below zero energy in Spheral's own 3D set-up."""
 
 import functools
 
@@ -127,6 +127,7 @@ SPHERAL_3D = {"kernel": "NBSpline5", "n_per_h": 1.51, "viscosity": "MonaghanGing
 def spheral_3d(weighting, n=12):
     problem = scene(Sedov, geometry="spherical", n=n, energy_weighting=weighting,
                     **SPHERAL_3D).build()
+    problem.integrator.domain_tolerance = None      # the split alone, without the rule
     run(problem)
     nodes = problem.db.node_lists[0]
     L1 = problem.errors(problem.db, problem.goal_time)["mass density"]["L1"]

@@ -66,7 +66,10 @@ def test_predictor_corrector_check_sees_only_the_predicted_state():
     assert -0.06 < err < -0.03
 
 
-def test_a_courant_factor_above_stable_is_reported_not_written(tmp_path, capsys):
+def test_a_courant_factor_above_stable_is_reported_not_written(tmp_path, capsys,
+                                                              monkeypatch):
+    # without the domain rule, which retries this run's steps until they hold
+    monkeypatch.setattr(sph.Integrator, "domain_tolerance", None)
     out = tmp_path / "run"
     code = main(["run", "sod", "--set", "n=100", "--set", "cfl=2", "--set",
                  "integrator=ForwardEuler", "--out", str(out),
@@ -88,6 +91,7 @@ def test_a_blow_up_leaves_the_state_of_the_last_good_step():
     db, hydro = walled_hydro([nodes], kernel, 0.0, 1.0, cfl=3.0, compatible_energy=True)
     with pytest.warns(sph.SpheralWarning, match="cfl = 3"):
         integ = sph.integrators.ForwardEuler(db, [hydro], dt_min=1e-8, dt_max=1.0)
+    integ.domain_tolerance = None       # the blow-up the domain rule would hold off
     ctrl = sph.Controller(integ, progress=False, print_stats=False)
     with pytest.raises(StepFailedError) as info:
         for _ in range(500):

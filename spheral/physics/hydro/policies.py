@@ -296,7 +296,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     J. M. Owen, "A compatibly differenced total energy conserving form of SPH", Int. J.
     Numer. Meth. Fluids 75, 749-774 (2014).
 
-    With ``weighting="predicted"`` the same split weighs by the energies each node's own
+    With ``weighting="predicted"`` (the default) the monotone split below weighs by the energies each node's own
     rate predicts at the end of the update, :math:`u_i + \Delta t\,(du/dt)_i` (their ghost
     rows imaging their sources), instead of those at its beginning. At a cold start, where
     every beginning energy is zero, a pair of cold nodes that a newly heated neighbour
@@ -306,7 +306,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
     scenes' norms move by under 1.3% (sod 3.190e-3 against 3.192e-3, planar Noh 0.05102
     against 0.05116, cylindrical Noh 0.636 against 0.628).
 
-    With ``weighting="monotone"`` (the default) it is :math:`\chi w^{m}_{ij} + (1 -
+    With ``weighting="monotone"`` it is :math:`\chi w^{m}_{ij} + (1 -
     \chi) w_{ij}`, :math:`\chi = |u_i - u_j|/(|u_i| + |u_j|)` of the specific energies at
     the beginning of the update. :math:`w^{m}` gives the pair's work :math:`\Delta E =
     m_i \Delta u_{ij} \Delta t` to the colder node when it heats and to the hotter one
@@ -359,7 +359,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         velocity fields (and, with the monotone weighting, the energy fields) before the
         work is computed (the hydro package passes its boundaries' ``apply_ghost_boundary``).
     weighting : {"monotone", "predicted", "dudt"}, optional
-        The split of each pair's work (see Notes; default "monotone").
+        The split of each pair's work (see Notes; default "predicted").
 
     Raises
     ------
@@ -370,7 +370,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         an unknown ``weighting``.
     """
 
-    def __init__(self, refresh_ghosts=None, weighting="monotone"):
+    def __init__(self, refresh_ghosts=None, weighting="predicted"):
         self._predicted = {}        # node list name -> scratch Field of predicted energies
         super().__init__(depends_on=())
         if weighting not in ENERGY_WEIGHTINGS:

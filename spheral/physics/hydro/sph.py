@@ -172,7 +172,7 @@ class SPH(Physics):
     def __init__(self, db, kernel, Q=None, cfl=0.25, compatible_energy=True, gradh=True,
                  xsph=False, density_update="rigorous_sum", h_update="ideal",
                  epsilon_tensile=0.0, n_tensile=4.0, correct_velocity_gradient=True,
-                 conductivity=0.0, energy_weighting="monotone", implicit_cfl=1.0,
+                 conductivity=0.0, energy_weighting="predicted", implicit_cfl=1.0,
                  h_relaxation=1.0):
         super().__init__()
         for attr in ("kind", "norm", "kernel_extent", "dim"):
