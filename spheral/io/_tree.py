@@ -178,66 +178,22 @@ def read_tree(h5group, path_errors):
     return node
 
 
-def write_atomically(path, write):
-    """Write any file atomically: ``write(fh)`` fills a hidden temporary file (binary, in
-    the same directory), which is fsynced and renamed onto ``path`` with the mode a new
-    file gets under the umask. A reader finds the previous file or the complete new one;
-    an interrupted write leaves only a hidden ``.*.tmp`` file, which a new run's
-    ``--overwrite`` clears. Returns ``path``."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
-                               dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
-def atomic_write(path, fill):
-    """Write an HDF5 file atomically: temporary file in the same directory, fsync, rename.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Final file name; its directory must exist.
-    fill : callable
-        ``fill(h5file)`` writes the content into the open temporary file.
-
-    Notes
-    -----
-    ``os.replace`` is atomic on POSIX when source and target are on the same file system,
-    hence the temporary file beside the target. A reader never sees a half-written file: it
-    finds the previous file or the complete new one. The temporary file is removed if
-    ``fill`` raises.
-    """
-    import h5py
-
+def _replace_atomically(path, fill_tmp):
+    """``fill_tmp(tmp)`` writes the whole content into ``tmp``, a hidden temporary file
+    beside ``path`` (mkstemp's, already created); then it is fsynced, given the mode any
+    new file would have under the process's umask (mkstemp makes it 0600), renamed onto
+    ``path`` and the rename made durable. The temporary file is removed if anything
+    raises. ``os.replace`` is atomic on POSIX within one file system, hence the temporary
+    file beside the target."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
                                dir=directory)
     os.close(fd)
     try:
-        with h5py.File(tmp, "w") as f:
-            fill(f)
-            f.flush()
+        fill_tmp(tmp)
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
-        # mkstemp makes the file 0600; the finished file gets the mode any new file would
-        # have under the process's umask, as summary.json does
         mask = os.umask(0)
         os.umask(mask)
         os.chmod(tmp, 0o666 & ~mask)
@@ -257,3 +213,42 @@ def atomic_write(path, fill):
     except OSError:
         pass
     return path
+
+
+def write_atomically(path, write):
+    """Write any file atomically: ``write(fh)`` fills a hidden temporary file (binary, in
+    the same directory), which replaces ``path`` only once complete (see
+    :func:`_replace_atomically`). A reader finds the previous file or the complete new
+    one; an interrupted write leaves only a hidden ``.*.tmp`` file, which a new run's
+    ``--overwrite`` clears. Returns ``path``."""
+    def fill(tmp):
+        with open(tmp, "wb") as fh:
+            write(fh)
+
+    return _replace_atomically(path, fill)
+
+
+def atomic_write(path, fill):
+    """Write an HDF5 file atomically: temporary file in the same directory, fsync, rename.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Final file name; its directory must exist.
+    fill : callable
+        ``fill(h5file)`` writes the content into the open temporary file.
+
+    Notes
+    -----
+    A reader never sees a half-written file: it finds the previous file or the complete
+    new one (:func:`_replace_atomically`). The temporary file is removed if ``fill``
+    raises.
+    """
+    import h5py
+
+    def fill_h5(tmp):
+        with h5py.File(tmp, "w") as f:
+            fill(f)
+            f.flush()
+
+    return _replace_atomically(path, fill_h5)
