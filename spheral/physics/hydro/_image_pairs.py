@@ -5,8 +5,10 @@
 import numpy as np
 
 from ..._kernels import _ghost_pairs
+from ...boundaries._plan import ghost_plan
+from ...field_names import HydroFieldNames as HFN
 
-__all__ = ["ghost_sets", "image_pairs"]
+__all__ = ["ghost_sets", "image_pairs", "unpaired"]
 
 
 def image_pairs(pi, pj, sets):
@@ -48,3 +50,55 @@ def ghost_sets(lay, boundaries):
             root[gs] = root[cs]
             walls[gs] = walls[cs] | (1 << bi)
     return internal, root, walls
+
+
+def unpaired(scratch, boundaries, db, lay, pi, pj):
+    """Flag the ghost pairs without an exact image pair (local energy accounting).
+
+    A pair (i, g) whose ghost g images internal node c through a set of boundaries
+    (one wall, or several for the ghosts of ghosts at edges and corners) has the image
+    pair (c, g') with g' the ghost of i through the same set: both together conserve
+    energy with the symmetric split (Spheral's), and only that split is Galilean
+    invariant -- a local split at a periodic seam feeds the work of the full pressure
+    into single nodes. Boundaries build their ghost bands from each node's own h, so
+    where h varies the image pair can be missing: those pairs are flagged, and the
+    policy gives node i the work done on it, which is exact for any ghost set. An image
+    pair counts only if it is in the pair list with the same separation (relative
+    1e-10), which also guards the matching by boundary set (exact for perpendicular
+    walls and periodic pairs, whose images commute). With more than 62 boundaries every
+    ghost pair takes the local split.
+    """
+    if not any(nl.n_ghost for nl in lay.lists):
+        # no ghost pairs: one read-only zero array kept for this pair count
+        flags = scratch.get("no local pairs")
+        if flags is None or flags.shape[0] != pi.shape[0]:
+            flags = np.zeros(pi.shape[0], dtype=np.int8)
+            flags.setflags(write=False)
+            scratch["no local pairs"] = flags
+        return flags
+    # The matching of image pairs depends only on the pairs and the ghost sets, which
+    # are those of the layout (a new connectivity map makes a new layout): it is done
+    # once per layout, and each evaluation checks only the separations of the
+    # candidate pairs at the current positions.
+    key = (lay, pi, pj)
+    walls = tuple(id(b) for b in boundaries)
+    cached = scratch.get("ghost pairs")
+    if (cached is None or cached[1] != walls
+            or any(a is not b for a, b in zip(cached[0], key))):
+        # the ghost sets depend only on the boundaries' node sets: kept with the ghost
+        # plan, which lives while those stay the same
+        plan = ghost_plan(db, boundaries)
+        sets = scratch.get("ghost sets")
+        if (plan is None or sets is None or sets[0] is not plan
+                or sets[1] != (walls, lay.n_total)):
+            sets = (plan, (walls, lay.n_total), ghost_sets(lay, boundaries))
+            scratch["ghost sets"] = sets
+        cached = scratch["ghost pairs"] = ((key, walls)
+                                            + image_pairs(pi, pj, sets[2]))
+    base, cand = cached[2:]
+    if cand is None:
+        return base
+    flags = np.empty_like(base)
+    _ghost_pairs.ghost_pair_flags(base, *cand, np.ascontiguousarray(lay.gather(HFN.position)),
+                                  flags)
+    return flags

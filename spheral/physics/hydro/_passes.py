@@ -10,11 +10,14 @@ import operator
 
 from ..._kernels import _sph
 from ..._kernels._registry import field_data, same_objects
+from ...eos import fused_form_of
+from ...errors import PhysicsError
 from ...field import Field
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import KEY_SEPARATOR
 
-__all__ = ["state_inputs", "package_outputs", "is_bound", "finish_pass", "hydro_pass"]
+__all__ = ["state_inputs", "package_outputs", "is_bound", "finish_pass", "hydro_pass",
+           "density_record"]
 
 
 def state_inputs(scratch, lay, state, gradh):
@@ -95,3 +98,34 @@ def hydro_pass(scratch, kernel, Q, epsilon_tensile, n_tensile, WnPerh, xsph, com
             eta_crit=eta_crit, eta_fold=eta_fold, eps_tensile=epsilon_tensile,
             n_tensile=n_tensile, WnPerh=WnPerh, xsph=xsph, compatible=compatible)
     return hp
+
+
+def density_record(sph, lay, D):
+    """What ``SPH.update_density_and_omega`` needs besides the current field values,
+    kept for a layout (one per connectivity map) and the options: the pair pass's
+    buffers and schedule, and per node list its equation-of-state form and the Fields
+    the node pass writes."""
+    key = (lay, D, sph.density_update, sph.gradh, sph._field_epoch)
+    rec = sph._scratch.get("density record")
+    if rec is not None and rec[0] == key:
+        return rec
+    n = lay.n_total
+    rigorous = sph.density_update == "rigorous_sum"
+    segments, generic = [], []
+    for k, nl, s, ni in lay.segments():
+        form = None
+        if rigorous:
+            if nl.eos is None:
+                raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
+            form = fused_form_of(nl.eos)
+            if form is None:
+                generic.append(nl)
+        fields = (nl.mass_density, sph.omega(nl) if sph.gradh else nl.mass_density,
+                  nl.specific_thermal_energy, sph.pressure(nl), sph.sound_speed(nl))
+        segments.append((s, ni, nl, form, fields))
+    rec = (key, sph._buffer("density pairs", (n,)), sph._buffer("density wsum", (n,)),
+           sph._buffer("density etawsum", (n,)),
+           sph._buffer("density det", (n,)),      # det H, for the node pass instead of H
+           sph._buffer("none", (0,)), lay.schedule(), tuple(segments), tuple(generic))
+    sph._scratch["density record"] = rec
+    return rec

@@ -29,7 +29,6 @@ post-subpackage.
 
 import numpy as np
 
-from ...eos import fused_form_of
 from ...errors import PhysicsError, ValidationError
 from ...field import Field, FieldList
 from ...field_names import HydroFieldNames as HFN
@@ -40,11 +39,11 @@ from ...state.policies import IncrementBoundedState, IncrementState, ReplaceBoun
 from ..base import Physics
 from ..smoothing_scale import H_METHODS, SmoothingScale
 from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
-from ...boundaries._plan import ghost_plan, refresh_ghosts
-from ..._kernels import _ghost_pairs, _sph
+from ...boundaries._plan import refresh_ghosts
+from ..._kernels import _sph
 from ..._kernels._registry import claim_data, field_data
 from . import _passes
-from ._image_pairs import ghost_sets, image_pairs
+from ._image_pairs import unpaired
 from ._layout import layout_of
 from .policies import (ENERGY_WEIGHTINGS, PairAccelerations, PressurePolicy, SoundSpeedPolicy,
                        SpecificThermalEnergyPolicy, SummedDensityPolicy)
@@ -502,7 +501,7 @@ class SPH(Physics):
         lay = self._layout(db, cm)
         pi, pj = lay.pairs()
         n, D = lay.n_total, db.dim
-        rec = self._density_record(lay, D)
+        rec = _passes.density_record(self, lay, D)
         if lay.single:
             nl0 = lay.lists[0]
             x, H, m = field_data((nl0.position, nl0.H, nl0.mass), Field)
@@ -535,36 +534,6 @@ class SPH(Physics):
                                cs if form is not None else None, det=det)
         for nl in generic:
             self._eos_of(nl)
-
-    def _density_record(self, lay, D):
-        """What :meth:`update_density_and_omega` needs besides the current field values,
-        kept for a layout (one per connectivity map) and the options: the pair pass's
-        buffers and schedule, and per node list its equation-of-state form and the Fields
-        the node pass writes."""
-        key = (lay, D, self.density_update, self.gradh, self._field_epoch)
-        rec = self._scratch.get("density record")
-        if rec is not None and rec[0] == key:
-            return rec
-        n = lay.n_total
-        rigorous = self.density_update == "rigorous_sum"
-        segments, generic = [], []
-        for k, nl, s, ni in lay.segments():
-            form = None
-            if rigorous:
-                if nl.eos is None:
-                    raise PhysicsError(f"SPH: node list {nl.name!r} has no equation of state")
-                form = fused_form_of(nl.eos)
-                if form is None:
-                    generic.append(nl)
-            fields = (nl.mass_density, self.omega(nl) if self.gradh else nl.mass_density,
-                      nl.specific_thermal_energy, self.pressure(nl), self.sound_speed(nl))
-            segments.append((s, ni, nl, form, fields))
-        rec = (key, self._buffer("density pairs", (n,)), self._buffer("density wsum", (n,)),
-               self._buffer("density etawsum", (n,)),
-               self._buffer("density det", (n,)),      # det H, for the node pass instead of H
-               self._buffer("none", (0,)), lay.schedule(), tuple(segments), tuple(generic))
-        self._scratch["density record"] = rec
-        return rec
 
     def evaluate_derivatives(self, t, dt, db, state, derivs):
         cm = db.connectivity_map if db.connectivity_map is not None else state.connectivity_map
@@ -713,55 +682,8 @@ class SPH(Physics):
             pairs.schedule = sched
 
     def _unpaired_ghost_pairs(self, db, lay, pi, pj):
-        """Flag the ghost pairs without an exact image pair (local energy accounting).
-
-        A pair (i, g) whose ghost g images internal node c through a set of boundaries
-        (one wall, or several for the ghosts of ghosts at edges and corners) has the image
-        pair (c, g') with g' the ghost of i through the same set: both together conserve
-        energy with the symmetric split (Spheral's), and only that split is Galilean
-        invariant -- a local split at a periodic seam feeds the work of the full pressure
-        into single nodes. Boundaries build their ghost bands from each node's own h, so
-        where h varies the image pair can be missing: those pairs are flagged, and the
-        policy gives node i the work done on it, which is exact for any ghost set. An image
-        pair counts only if it is in the pair list with the same separation (relative
-        1e-10), which also guards the matching by boundary set (exact for perpendicular
-        walls and periodic pairs, whose images commute). With more than 62 boundaries every
-        ghost pair takes the local split.
-        """
-        if not any(nl.n_ghost for nl in lay.lists):
-            # no ghost pairs: one read-only zero array kept for this pair count
-            flags = self._scratch.get("no local pairs")
-            if flags is None or flags.shape[0] != pi.shape[0]:
-                flags = np.zeros(pi.shape[0], dtype=np.int8)
-                flags.setflags(write=False)
-                self._scratch["no local pairs"] = flags
-            return flags
-        # The matching of image pairs depends only on the pairs and the ghost sets, which
-        # are those of the layout (a new connectivity map makes a new layout): it is done
-        # once per layout, and each evaluation checks only the separations of the
-        # candidate pairs at the current positions.
-        key = (lay, pi, pj)
-        walls = tuple(id(b) for b in self.boundaries)
-        cached = self._scratch.get("ghost pairs")
-        if (cached is None or cached[1] != walls
-                or any(a is not b for a, b in zip(cached[0], key))):
-            # the ghost sets depend only on the boundaries' node sets: kept with the ghost
-            # plan, which lives while those stay the same
-            plan = ghost_plan(db, self.boundaries)
-            sets = self._scratch.get("ghost sets")
-            if (plan is None or sets is None or sets[0] is not plan
-                    or sets[1] != (walls, lay.n_total)):
-                sets = (plan, (walls, lay.n_total), ghost_sets(lay, self.boundaries))
-                self._scratch["ghost sets"] = sets
-            cached = self._scratch["ghost pairs"] = ((key, walls)
-                                                + image_pairs(pi, pj, sets[2]))
-        base, cand = cached[2:]
-        if cand is None:
-            return base
-        flags = np.empty_like(base)
-        _ghost_pairs.ghost_pair_flags(base, *cand, np.ascontiguousarray(lay.gather(HFN.position)),
-                                      flags)
-        return flags
+        """The ghost pairs without an exact image pair (:func:`._image_pairs.unpaired`)."""
+        return unpaired(self._scratch, self.boundaries, db, lay, pi, pj)
 
     def finalize_derivatives(self, t, dt, db, state, derivs):
         """Copy boundary values into the ghosts of the hydro acceleration and energy rate.
