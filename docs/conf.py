@@ -68,6 +68,9 @@ sphinx_gallery_conf = {
     "download_all_examples": False,
     "remove_config_comments": True,
     "abort_on_example_error": True,
+    # every build runs every example, also those unchanged since the last build: the
+    # gallery is the test that they still run with today's library
+    "run_stale_examples": True,
     "only_warn_on_example_error": False,
     "capture_repr": (),
     "within_subsection_order": "FileNameSortKey",

@@ -208,6 +208,7 @@ class Controller:
         self._started = False
         self._steps_taken = 0
         self._last_restart_cycle = None
+        self._last_restart_written = None      # (cycle, path) of the last restart written
         if restore is not None:
             self.restore(restore)
         elif initialize:
@@ -316,13 +317,15 @@ class Controller:
         written = write_restart(path or self.restart_path(), self.integrator, self.metadata)
         self.restart_files.append(written)
         self._last_restart_cycle = self.cycle
+        self._last_restart_written = (self.cycle, written)
         return written
 
     def restart_of_this_cycle(self):
         """The restart file of the current cycle: the one written last if it is of this
         cycle (a periodic restart that fell on it), else a new one (:meth:`write_restart`)."""
-        if self.restart_files and self._last_restart_cycle == self.cycle:
-            return self.restart_files[-1]
+        last = self._last_restart_written
+        if last is not None and last[0] == self.cycle and last[1] in self.restart_files:
+            return last[1]
         return self.write_restart()
 
     def restore(self, path):

@@ -52,8 +52,9 @@ def test_gallery_runs_every_example_and_shows_its_plots(built):
         if re.search(r"\.png", src):
             assert f"sphx_glr_{stem}_001.png" in page, stem
             assert (built / "_images" / f"sphx_glr_{stem}_001.png").is_file(), stem
-        # and what it printed
+        # and what it printed, without a warning
         assert "sphx-glr-script-out" in page, stem
+        assert "Warning" not in page.split("sphx-glr-script-out", 1)[1].split("</pre>", 1)[0], stem
     assert not list((ROOT / "examples").glob("*.png")), "a plot was left in examples/"
 
 

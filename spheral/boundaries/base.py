@@ -108,20 +108,26 @@ class _NodeSets:
     bound the ghost indices, so checking that they still fit the node list costs nothing.
     """
 
-    __slots__ = ("node_list", "control", "ghost", "violation", "extra", "target", "lo", "hi")
+    __slots__ = ("node_list", "control", "ghost", "violation", "extra", "target", "lo", "hi",
+                 "geometry")
 
     def __init__(self, node_list):
         self.node_list = node_list
+        self.geometry = None
         self.violation = np.empty(0, dtype=np.int64)
         self.extra = {}   # per-ghost arrays a subclass needs (filtered with the ghosts)
         self.set_ghosts(np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
 
-    def replace_ghosts(self, control, ghost, extra):
-        """:meth:`set_ghosts` and the per-ghost arrays ``extra``, unless all three equal
-        what is set: then nothing changes, the ghost epoch included, and plans built on
-        these sets stay current (a boundary makes its ghosts again every step, and they
-        are mostly the same)."""
-        if (control.shape == self.control.shape and ghost.shape == self.ghost.shape
+    def replace_ghosts(self, control, ghost, extra, geometry=None):
+        """:meth:`set_ghosts` and the per-ghost arrays ``extra``, unless they and the
+        boundary's ``geometry`` (:meth:`Boundary._geometry_key`, which the compiled plan
+        bakes in) equal what is set: then nothing changes, the ghost epoch included, and
+        plans built on these sets stay current (a boundary makes its ghosts again every
+        step, and they are mostly the same)."""
+        same_geometry = geometry == getattr(self, "geometry", None)
+        self.geometry = geometry
+        if (same_geometry and control.shape == self.control.shape
+                and ghost.shape == self.ghost.shape
                 and extra.keys() == self.extra.keys()
                 and (control == self.control).all() and (ghost == self.ghost).all()
                 and all(v.shape == self.extra[k].shape and (v == self.extra[k]).all()
@@ -147,6 +153,12 @@ class _NodeSets:
             self.target = slice(first, first + n)
         else:
             self.target = ghost
+
+
+def _key_of(*arrays):
+    """An equality-comparable value of some arrays (None entries allowed)."""
+    return tuple(None if a is None else (np.asarray(a).shape, np.asarray(a).tobytes())
+                 for a in arrays)
 
 
 def _readonly(a):
@@ -295,7 +307,8 @@ class Boundary:
             control = np.ascontiguousarray(control, dtype=np.int64)
             first = _append_ghosts(nl, control.size)
             s.replace_ghosts(control, np.arange(first, first + control.size, dtype=np.int64),
-                             {k: np.asarray(v) for k, v in extra.items()})
+                             {k: np.asarray(v) for k, v in extra.items()},
+                             self._geometry_key())
             self._update(s)
 
     def update_ghost_nodes(self, db=None):
@@ -455,6 +468,12 @@ class Boundary:
 
     def finalize_ghost_boundary(self):
         """Complete any deferred ghost exchange (a no-op for local boundaries)."""
+
+    def _geometry_key(self):
+        """What of this boundary's own data the ghost mapping uses (planes, shifts, the
+        operator), as a value that compares equal while it is unchanged; None here. A
+        change of it makes the next ghost creation a change of the node sets."""
+        return None
 
     def _ghost_form(self):
         """How this boundary maps its ghosts, for the compiled ghost refresh.

@@ -3,7 +3,7 @@
 import numpy as np
 
 from ..errors import BoundaryError
-from .base import Boundary, _Plane, support_radius
+from .base import Boundary, _key_of, _Plane, support_radius
 
 __all__ = ["PeriodicBoundary"]
 
@@ -96,6 +96,10 @@ class PeriodicBoundary(Boundary):
 
     def _ghost_form(self):
         return ("offset", self._ghost_offsets, self.operator)
+
+    def _geometry_key(self):
+        return _key_of(self.plane1.point, self.plane1.normal, self.plane2.point,
+                       self.plane2.normal, self._shift, self.operator)
 
     def _ghost_offsets(self, s):
         off = s.extra.get("offset")

@@ -3,7 +3,7 @@
 import numpy as np
 
 from ..errors import BoundaryError
-from .base import Boundary, _Plane, support_radius
+from .base import Boundary, _key_of, _Plane, support_radius
 
 __all__ = ["ReflectingBoundary"]
 
@@ -88,6 +88,9 @@ class ReflectingBoundary(Boundary):
 
     def _ghost_form(self):
         return ("mirror", (self.plane.point, self.plane.normal), self.operator)
+
+    def _geometry_key(self):
+        return _key_of(self.plane.point, self.plane.normal, self.operator)
 
     def _violations(self, x):
         return (self.plane.signed_distance(x) < 0.0).nonzero()[0]

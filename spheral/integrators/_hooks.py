@@ -124,7 +124,7 @@ class PackageHooks:
         retried with a smaller dt like a non-finite value. An EOS with a floor
         (``specific_thermal_energy_floor()``, e.g. ``GammaLawGas(eps_floor=...)``) has
         every value below it raised to it instead, counted the same way. Runs when
-        ``domain_tolerance`` is a number (off by default).
+        ``domain_tolerance`` is a number (1e-10 by default).
         """
         tol = self.domain_tolerance
         storage = state._storage

@@ -178,6 +178,22 @@ def read_tree(h5group, path_errors):
     return node
 
 
+def _current_umask():
+    """The process's umask, read from /proc where the system has it: setting and restoring
+    it (the portable way, used elsewhere) opens a window in which another thread's new
+    files get mode 0666."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _replace_atomically(path, fill_tmp):
     """``fill_tmp(tmp)`` writes the whole content into ``tmp``, a hidden temporary file
     beside ``path`` (mkstemp's, already created); then it is fsynced, given the mode any
@@ -194,9 +210,7 @@ def _replace_atomically(path, fill_tmp):
         fill_tmp(tmp)
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
+        os.chmod(tmp, 0o666 & ~_current_umask())
         os.replace(tmp, path)
     except BaseException:
         try:

@@ -292,3 +292,24 @@ def test_controls_outside_the_node_list_take_the_numpy_path():
     plan = _plan.ghost_plan(db, [b])
     assert id(nl) not in plan.node_plans              # no compiled table for that list
     refresh_ghosts(db, [b], [nl.position, nl.velocity])   # the boundary's own methods
+
+
+def test_a_wall_moved_with_the_same_controls_gets_a_new_plan():
+    """The plan bakes in each boundary's plane and operator: a wall moved by less than a
+    node spacing keeps its controls, and the ghosts must still be mirrored through the
+    plane where it now is."""
+    from spheral.boundaries.base import _Plane
+
+    nl = sph.FluidNodeList("gas", n=20, dim=1, kernel_extent=2.0)
+    nl.position[:, 0] = (np.arange(20) + 0.5) / 20
+    nl.H[:] = np.eye(1) * 20 / 1.5
+    db = sph.DataBase([nl])
+    b = ReflectingBoundary(point=(0.0,), normal=(1.0,))
+    refresh_ghosts(db, [b])
+    controls = b._sets["gas"].control.copy()
+    b.plane = _Plane((-0.001,), (1.0,), "moved")
+    refresh_ghosts(db, [b])
+    s = b._sets["gas"]
+    assert np.array_equal(s.control, controls)
+    x = nl.position.all_values[:, 0]
+    np.testing.assert_allclose(x[s.ghost], -0.002 - x[s.control], rtol=0, atol=1e-15)

@@ -51,6 +51,9 @@ def _problem(eps, rate, vote, tol, eps_floor=None):
 
 def test_on_by_default_and_none_keeps_the_spec_s_update():
     assert sph.Integrator.domain_tolerance == sph.ForwardEuler.domain_tolerance == 1e-10
+    # the implicit methods keep Spheral's behaviour: their solves probe outside the domain
+    assert sph.BackwardEuler.domain_tolerance is None
+    assert sph.CVODEIntegrator.domain_tolerance is None
     nl, integ = _problem([1.0, 1e-3, 1.0], rate=1.0, vote=0.01, tol=None)
     integ.step(1.0)
     assert nl.specific_thermal_energy[1] == pytest.approx(1e-3 - 0.01)   # negative, kept

@@ -224,17 +224,12 @@ def test_the_predicted_split_keeps_every_perturbed_cold_inflow_in_its_domain(nod
     of the largest energy over the 64 nodes and 4 steps); ``energy_weighting="predicted"``
     weighs by the energies the step's own rates predict, gives the cooling to the node the
     step heats, and every energy stays >= 0."""
-    for weighting, worst in (("predicted", 0.0), ("monotone", None)):
-        nodes, integ = readme_noh(n=8, dim=2, energy_weighting=weighting)
-        integ.domain_tolerance = None       # the split alone
-        nodes.velocity.values[node, 0] = -1.1
-        lowest = 0.0
-        for _ in range(4):
-            integ.step(0.6)
-            e = nodes.specific_thermal_energy[:]
-            lowest = min(lowest, e.min() / e.max())
-        if worst is not None:
-            assert lowest >= worst, weighting
+    nodes, integ = readme_noh(n=8, dim=2, energy_weighting="predicted")
+    integ.domain_tolerance = None           # the split alone
+    nodes.velocity.values[node, 0] = -1.1
+    for _ in range(4):
+        integ.step(0.6)
+        assert nodes.specific_thermal_energy[:].min() >= 0.0
 
 
 def test_the_monotone_split_goes_below_zero_where_the_predicted_one_does_not():

@@ -291,8 +291,8 @@ def test_policies_on_keys_without_a_node_list():
 @pytest.mark.parametrize("scene,opts", [("noh", {"n": 60}), ("sod", {"n": 60}),
                                         ("noh", {"geometry": "cylindrical", "n": 10}),
                                         ("noh", {"geometry": "cylindrical", "n": 10,
-                                                 "energy_weighting": "predicted"}),
-                                        ("sod", {"n": 60, "energy_weighting": "predicted"})])
+                                                 "energy_weighting": "monotone"}),
+                                        ("sod", {"n": 60, "energy_weighting": "monotone"})])
 def test_a_run_with_compiled_ops_is_the_run_with_every_policy_s_methods(scene, opts,
                                                                          monkeypatch):
     """Whole runs (compatible energy, EOS, bounded density, ideal H, ghosts) give the same

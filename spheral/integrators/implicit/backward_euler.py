@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 
-from ...errors import NonFiniteError, PhysicsError, ValidationError
+from ...errors import DomainError, NonFiniteError, PhysicsError, ValidationError
 from .._params import Integer, Real, check
 from .base import ImplicitIntegrator, Unevaluable
 
@@ -132,7 +132,7 @@ class BackwardEuler(ImplicitIntegrator):
                     self.update_state(state, derivs, 0.5 * dt, t + 0.5 * dt, 0.5 * dt)
                     self.after_state_update(t1, dt, state, derivs)
                 guess = self.serialize_independent(state, pairs)
-            except NonFiniteError:  # the explicit estimate overflowed: start from x0
+            except (NonFiniteError, DomainError):  # a bad explicit estimate: start from x0
                 self.restore_state(state, state0)
 
         if x0.size:

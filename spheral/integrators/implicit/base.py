@@ -105,6 +105,11 @@ class ImplicitIntegrator(Integrator):
     """
 
     implicit = True
+    #: No domain rule by default (Spheral's behaviour): a Newton-Krylov solve evaluates its
+    #: residual at probe states that may leave the domain on the way to a solution that
+    #: does not, and refusing those probes fails the solve. A number turns the explicit
+    #: integrators' rule on (:attr:`Integrator.domain_tolerance`).
+    domain_tolerance = None
     checks_dt = False
 
     def __init__(self, db, packages=(), *, rtol=1e-10, atol=0.0, dt_law="grow",

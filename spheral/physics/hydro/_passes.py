@@ -126,6 +126,6 @@ def density_record(sph, lay, D):
     rec = (key, sph._buffer("density pairs", (n,)), sph._buffer("density wsum", (n,)),
            sph._buffer("density etawsum", (n,)),
            sph._buffer("density det", (n,)),      # det H, for the node pass instead of H
-           sph._buffer("none", (0,)), lay.schedule(), tuple(segments), tuple(generic))
+           sph._buffer("none", (0,)), None, tuple(segments), tuple(generic))
     sph._scratch["density record"] = rec
     return rec

@@ -472,7 +472,9 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             p = self._predicted.get(nl.name)
             if p is None or p.node_list is not nl:
                 p = self._predicted[nl.name] = Field("predicted specific thermal energy", nl)
-            np.add(f.values, multiplier * r.values, out=p.values)
+            # every row: the ghost rows from the ghosts' own energies and rates, which the
+            # refresh below (when the package gives one) makes images of their sources
+            np.add(f.all_values, multiplier * r.all_values, out=p.all_values)
             out.append(p)
         if self._refresh_ghosts is not None and any(f.node_list.n_ghost for f in out):
             self._refresh_ghosts(out)

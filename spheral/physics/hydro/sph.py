@@ -82,11 +82,11 @@ class SPH(Physics):
     compatible_energy : bool, optional
         Owen (2014) compatibly differenced energy (default True): total energy is
         conserved to round-off.
-    energy_weighting : {"monotone", "predicted", "dudt"}, optional
+    energy_weighting : {"predicted", "monotone", "dudt"}, optional
         How the compatible energy splits each pair's work between its two nodes:
-        "monotone" (default) moves their specific energies towards each other where they
-        differ, so a cold node is not cooled below zero next to a hot one; "predicted" does
-        so with the energies the step's own rates predict at its end, which also holds at a
+        "monotone" moves their specific energies towards each other where they differ, so a
+        cold node is not cooled below zero next to a hot one; "predicted" (default) does so
+        with the energies the step's own rates predict at its end, which also holds at a
         cold start; "dudt" is Spheral's split by the energy rates (see
         :class:`SpecificThermalEnergyPolicy`).
     gradh : bool, optional
@@ -419,7 +419,7 @@ class SPH(Physics):
     def _energy_policy(self, db):
         """The compatible-energy policy of ``db`` (kept, as :meth:`_policies_of`)."""
         cached = self._policy_cache.get("|compatible energy")
-        if cached is None or cached[0] is not db:
+        if cached is None or cached[0] is not db or cached[1].weighting != self.energy_weighting:
             policy = SpecificThermalEnergyPolicy(
                 refresh_ghosts=lambda fields: refresh_ghosts(db, self.boundaries, fields),
                 weighting=self.energy_weighting)
@@ -508,7 +508,8 @@ class SPH(Physics):
         else:
             x, H, m = lay.gather(HFN.position), lay.gather(HFN.H), lay.gather(HFN.mass)
         H = H.reshape(n, D * D)
-        rho, wsum, ewsum, det, none, sched, segments, generic = rec[1:]
+        rho, wsum, ewsum, det, none, _, segments, generic = rec[1:]
+        sched = lay.schedule()          # at each pass: it follows the thread count
         # the smoothing-scale package's zeroth moments come from the same kernel values
         # (SmoothingScale.fused_moment_buffer), when it is this package's and may take them
         moment = self.smoothing_scale.fused_moment_buffer(lay, self.kernel) if fuse else None
