@@ -109,6 +109,34 @@ def _disabled():
     return not (_flag(MPI_ENV) or any(os.environ.get(k) for k in LAUNCHER_ENV))
 
 
+def _launched_size():
+    """The number of ranks a launcher's environment announces (1 if none does)."""
+    for key in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MV2_COMM_WORLD_SIZE"):
+        value = os.environ.get(key)
+        if value:
+            try:
+                return max(int(value), 1)
+            except ValueError:
+                continue
+    return 1
+
+
+def _warn_if_launched(exc):
+    """A launcher started several ranks but mpi4py cannot be imported: each rank would run
+    the whole problem alone and write the same output files. Say so (every rank)."""
+    n = _launched_size()
+    if n > 1:
+        import warnings
+
+        from .errors import SpheralWarning
+
+        warnings.warn(
+            f"spheral: an MPI launcher started {n} ranks, but mpi4py could not be imported "
+            f"({type(exc).__name__}: {exc}); every rank runs the whole problem on its own and "
+            f"writes the same files. Install the 'mpi' extra, or run one process "
+            f"({NO_MPI_ENV}=1 silences this)", SpheralWarning, stacklevel=3)
+
+
 def _resolve():
     global _backend
     if _backend is None:
@@ -118,8 +146,8 @@ def _resolve():
                 if not _disabled():
                     try:
                         from mpi4py import MPI  # noqa: PLC0415  (lazy on purpose)
-                    except Exception:  # mpi4py missing, or its MPI library cannot load
-                        pass
+                    except Exception as exc:  # mpi4py missing, or its MPI library cannot load
+                        _warn_if_launched(exc)
                     else:
                         backend = (MPI.COMM_WORLD, MPI)
                 _backend = backend

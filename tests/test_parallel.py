@@ -112,3 +112,36 @@ def test_reductions_over_two_ranks():
     assert out.returncode == 0, out.stderr
     lines = sorted(out.stdout.strip().splitlines())
     assert lines == ["2 0 1.5 2.5 3 [1.0, 2.0]", "2 1 1.5 2.5 3 [1.0, 2.0]"]
+
+
+def test_a_launcher_without_mpi4py_is_said_not_silent(monkeypatch):
+    """mpiexec -n 4 with mpi4py missing used to give four silent serial runs writing the
+    same files; now every rank warns (and a launcher of one rank stays quiet)."""
+    import builtins
+    import warnings
+
+    import spheral.parallel as par
+
+    real_import = builtins.__import__
+
+    def no_mpi4py(name, *args, **kwargs):
+        if name.startswith("mpi4py"):
+            raise ImportError("No module named 'mpi4py'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_mpi4py)
+    for env in ("SPHERAL_NO_MPI", "SPHERAL_MPI", "PMI_SIZE", "PMI_RANK"):
+        monkeypatch.delenv(env, raising=False)
+    monkeypatch.setenv("PMI_RANK", "0")
+    monkeypatch.setenv("PMI_SIZE", "4")
+    monkeypatch.setattr(par, "_backend", None)
+    from spheral.errors import SpheralWarning
+
+    with pytest.warns(SpheralWarning, match="started 4 ranks, but mpi4py could not be"):
+        assert par.size == 1
+    monkeypatch.setenv("PMI_SIZE", "1")
+    monkeypatch.setattr(par, "_backend", None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert par.size == 1
+    monkeypatch.setattr(par, "_backend", None)
