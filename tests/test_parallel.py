@@ -117,19 +117,12 @@ def test_reductions_over_two_ranks():
 def test_a_launcher_without_mpi4py_is_said_not_silent(monkeypatch):
     """mpiexec -n 4 with mpi4py missing used to give four silent serial runs writing the
     same files; now every rank warns (and a launcher of one rank stays quiet)."""
-    import builtins
     import warnings
 
     import spheral.parallel as par
+    from imports import block_import
 
-    real_import = builtins.__import__
-
-    def no_mpi4py(name, *args, **kwargs):
-        if name.startswith("mpi4py"):
-            raise ImportError("No module named 'mpi4py'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_mpi4py)
+    block_import(monkeypatch, "mpi4py")
     for env in ("SPHERAL_NO_MPI", "SPHERAL_MPI", "PMI_SIZE", "PMI_RANK"):
         monkeypatch.delenv(env, raising=False)
     monkeypatch.setenv("PMI_RANK", "0")

@@ -124,7 +124,7 @@ class _NodeSets:
         bakes in) equal what is set: then nothing changes, the ghost epoch included, and
         plans built on these sets stay current (a boundary makes its ghosts again every
         step, and they are mostly the same)."""
-        same_geometry = geometry == getattr(self, "geometry", None)
+        same_geometry = geometry == self.geometry
         self.geometry = geometry
         if (same_geometry and control.shape == self.control.shape
                 and ghost.shape == self.ghost.shape

@@ -117,14 +117,8 @@ class State(StateBase):
         :meth:`enroll` calls does, for a package that keeps its registrations (checked
         when they were made)."""
         enroll_fields(self, fields, self._node_lists)
-        table = self._policies
         for key, policy in policies:
-            name, sep, _ = key.rpartition(KEY_SEPARATOR)
-            d = table.get(name if sep else key)
-            if d is None:
-                d = table[name if sep else key] = {}
-            d[key] = policy
-        self._policy_version += len(policies)
+            self._add_policy(key, policy)
 
     def _add_policy(self, key, policy):
         name, sep, _ = key.rpartition(KEY_SEPARATOR)

@@ -1,6 +1,5 @@
 """CVODEIntegrator: error-controlled BDF over the serialized state (scikit-sundae's CVODE)."""
 
-import builtins
 
 import numpy as np
 import pytest
@@ -111,15 +110,10 @@ def test_options_are_validated(line):
 
 
 def test_missing_scikit_sundae_is_a_clear_error(monkeypatch, line):
+    from imports import block_import
+
     nl, db = line
-    real_import = builtins.__import__
-
-    def no_sundae(name, *args, **kwargs):
-        if name.startswith("sksundae"):
-            raise ImportError("No module named 'sksundae'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_sundae)
+    block_import(monkeypatch, "sksundae")
     # refused when the integrator is made, not at its first step
     with pytest.raises(IntegratorError, match=r"spheral\[implicit\]"):
         CVODEIntegrator(db, [Decay(nl, vote=0.1)])

@@ -101,9 +101,9 @@ def hydro_pass(scratch, kernel, Q, epsilon_tensile, n_tensile, WnPerh, xsph, com
 
 
 def density_record(sph, lay, D):
-    """What ``SPH.update_density_and_omega`` needs besides the current field values,
-    kept for a layout (one per connectivity map) and the options: the pair pass's
-    buffers and schedule, and per node list its equation-of-state form and the Fields
+    """What ``SPH.update_density_and_omega`` needs besides the current field values and
+    the thread schedule, kept for a layout (one per connectivity map) and the options: the
+    pair pass's buffers, and per node list its equation-of-state form and the Fields
     the node pass writes."""
     key = (lay, D, sph.density_update, sph.gradh, sph._field_epoch)
     rec = sph._scratch.get("density record")
@@ -126,6 +126,6 @@ def density_record(sph, lay, D):
     rec = (key, sph._buffer("density pairs", (n,)), sph._buffer("density wsum", (n,)),
            sph._buffer("density etawsum", (n,)),
            sph._buffer("density det", (n,)),      # det H, for the node pass instead of H
-           sph._buffer("none", (0,)), None, tuple(segments), tuple(generic))
+           sph._buffer("none", (0,)), tuple(segments), tuple(generic))
     sph._scratch["density record"] = rec
     return rec

@@ -508,7 +508,7 @@ class SPH(Physics):
         else:
             x, H, m = lay.gather(HFN.position), lay.gather(HFN.H), lay.gather(HFN.mass)
         H = H.reshape(n, D * D)
-        rho, wsum, ewsum, det, none, _, segments, generic = rec[1:]
+        rho, wsum, ewsum, det, none, segments, generic = rec[1:]
         sched = lay.schedule()          # at each pass: it follows the thread count
         # the smoothing-scale package's zeroth moments come from the same kernel values
         # (SmoothingScale.fused_moment_buffer), when it is this package's and may take them
