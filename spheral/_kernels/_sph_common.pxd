@@ -226,6 +226,43 @@ cdef inline void _pair_geometry(Py_ssize_t nb, const int64_t* pi, const int64_t*
         eta[2 * p + 1] = _matvec_norm(&H[j * D * D], &r[3 * p], &hr[6 * p + 3], D)
 
 
+cdef inline void _block_geometry(const Dim* tag, const Geo* geo, Py_ssize_t nb,
+                                 const int64_t* pi, const int64_t* pj, const double* x,
+                                 const double* H, double* r, double* hr,
+                                 double* eta) noexcept nogil:
+    """Stage 1 of a block of ``nb`` pairs, the one form of every pair pass: for pair p,
+    |H_i r|, |H_j r| (r = x_i - x_j) at ``eta[2p]``, ``eta[2p + 1]``; r itself at
+    ``r[3p]`` and, with tensor H, H_i r and H_j r at ``hr[6p]``, ``hr[6p + 3]``. A pass
+    that needs only |eta| (density, moments) passes NULL for both: nothing else is stored
+    (isotropic H: |eta| = h_i^-1 |r|, one square root per pair, and ``hr`` is never
+    written)."""
+    cdef int D = sizeof(Dim) // sizeof(double)
+    cdef Py_ssize_t p
+    cdef int64_t i, j
+    cdef int a
+    cdef double e
+    cdef double rl[3]
+    cdef double* rp = rl
+    if Geo is _Tensor:
+        if hr != NULL:
+            _pair_geometry(nb, pi, pj, x, H, r, hr, eta, D)
+            return
+    for p in range(nb):
+        i = pi[p]
+        j = pj[p]
+        if r != NULL:
+            rp = &r[3 * p]
+        for a in range(D):
+            rp[a] = x[i * D + a] - x[j * D + a]
+        if Geo is _Iso:
+            e = _norm(rp, D)
+            eta[2 * p] = H[i * D * D] * e
+            eta[2 * p + 1] = H[j * D * D] * e
+        else:
+            eta[2 * p] = _hr_norm(&H[i * D * D], rp, D)
+            eta[2 * p + 1] = _hr_norm(&H[j * D * D], rp, D)
+
+
 cdef inline double _norm(const double* r, int D) noexcept nogil:
     """|r|."""
     cdef int a
@@ -238,7 +275,7 @@ cdef inline double _norm(const double* r, int D) noexcept nogil:
 
 
 cdef inline double _hr_norm(const double* h, const double* r, int D) noexcept nogil:
-    """|h r| for a D x D row-major h."""
+    """|h r| for a D x D row-major h (exactly |h r| of _matvec_norm: sqrt(s^2) = |s|)."""
     cdef int a, b
     cdef double s, mag2 = 0.0
     if D == 1:

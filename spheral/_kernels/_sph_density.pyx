@@ -31,7 +31,7 @@ from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det,
-    _norm, _hr_norm, _isotropic, _check_rows)
+    _block_geometry, _isotropic, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 
 
@@ -63,30 +63,6 @@ cdef struct _Density:
     double* moment              # the ideal-H zeroth moment, one node list only, or NULL
     bint scatter
     const unsigned char* ghost  # rows that take no pair sums (blocked passes), or NULL
-
-
-cdef inline void _block_etas(const Dim* tag, const Geo* geo, Py_ssize_t nb, const int64_t* pi,
-                             const int64_t* pj, const double* x, const double* H,
-                             double* eta) noexcept nogil:
-    # stage 1 of a block: |H_i r_ij| and |H_j r_ij| of pair p at eta[2p], eta[2p + 1]
-    cdef int D = sizeof(Dim) // sizeof(double)
-    cdef Py_ssize_t p
-    cdef int64_t i, j
-    cdef int a
-    cdef double r[3]
-    cdef double e
-    for p in range(nb):
-        i = pi[p]
-        j = pj[p]
-        for a in range(D):
-            r[a] = x[i * D + a] - x[j * D + a]
-        if Geo is _Iso:
-            e = _norm(r, D)
-            eta[2 * p] = H[i * D * D] * e
-            eta[2 * p + 1] = H[j * D * D] * e
-        else:
-            eta[2 * p] = _hr_norm(&H[i * D * D], r, D)
-            eta[2 * p + 1] = _hr_norm(&H[j * D * D], r, D)
 
 
 cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept nogil:
@@ -121,7 +97,7 @@ cdef void _density_loop(const Dim* tag, const Geo* geo, _Density* A) noexcept no
         nb = A.npairs - k0
         if nb > _BLOCK:
             nb = _BLOCK
-        _block_etas(tag, geo, nb, &pi[k0], &pj[k0], x, H, eta)
+        _block_geometry(tag, geo, nb, &pi[k0], &pj[k0], x, H, NULL, NULL, eta)
         kernel_eval_block(A.kind, A.norm, 2 * nb, eta, w, dw)
         for p in range(nb):
             k = k0 + p
@@ -474,7 +450,7 @@ cdef void _moment_loop(const Dim* tag, const Geo* geo, const _Moment* A) noexcep
         nb = npairs - k0
         if nb > _BLOCK:
             nb = _BLOCK
-        _block_etas(tag, geo, nb, &pi[k0], &pj[k0], x, H, eta)
+        _block_geometry(tag, geo, nb, &pi[k0], &pj[k0], x, H, NULL, NULL, eta)
         kernel_eval_block(kind, norm, 2 * nb, eta, w, dw)
         for p in range(nb):
             i = pi[k0 + p]

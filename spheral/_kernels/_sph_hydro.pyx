@@ -36,7 +36,7 @@ from libc.stdlib cimport malloc, free
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, Geo, _Iso, _Tensor, _Sched, _sched_of, _run_blocks, _BLOCK, _det,
-    _matvec_norm, _norm, _isotropic, _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
+    _block_geometry, _norm, _isotropic, _limiter_van_leer, _sgn, _max, _q_term, _check_rows)
 from spheral._kernels._sph_kernel cimport kernel_eval_block
 from spheral._kernels._neighbors_util cimport hint_huge_pages, prefetch
 
@@ -289,6 +289,22 @@ cdef inline double _xsph_pair(int D, double sXW, double* sX, _JRows* jt, double 
     return sXW
 
 
+cdef inline void _viscous_pair(double mui, double muj, double csi, double csj, double Cl,
+                               double Cq, bint linear, bint quadratic, double rhoi,
+                               double rhoj, double Prhoi, double Prhoj, double rinvi,
+                               double rinvj, double* q, double* Ptot) noexcept nogil:
+    # the pair's Monaghan-Gingold viscosity seen from both nodes, from mu = v_ij . eta /
+    # (|eta|^2 + eps2) of each: rho Pi (the largest viscous pressure's record) at q[0],
+    # q[1], and P~ + Pi/2 (P~ the pressure over rho^2, after any tensile correction) at
+    # Ptot[0], Ptot[1]
+    cdef double qi = _q_term(mui, csi, Cl, Cq, linear, quadratic)
+    cdef double qj = _q_term(muj, csj, Cl, Cq, linear, quadratic)
+    q[0] = rhoi * qi
+    q[1] = rhoj * qj
+    Ptot[0] = Prhoi + 0.5 * qi * rinvi
+    Ptot[1] = Prhoj + 0.5 * qj * rinvj
+
+
 cdef struct _HydroJob:
     const _Hydro* A
     const double* IN            # the isotropic node records (3D lean loop), or NULL
@@ -460,8 +476,8 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
     cdef const double* Gj
     cdef const double* pri
     cdef const double* prj
-    cdef double mj, fi, fj, e, Ai, Aj, s, s2, gi, gj
-    cdef double mui, muj, qi, qj, fsh, Clij, Cqij, phi, etamin, fij, Prhoi, Prhoj
+    cdef double mj, fi, fj, Ai, Aj, s, s2, gi, gj
+    cdef double mui, muj, fsh, Clij, Cqij, phi, etamin, fij, Prhoi, Prhoj
     cdef const int64_t* pi = A.pi
     cdef const int64_t* pj = A.pj
     cdef const double* x = A.x
@@ -501,18 +517,7 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
             nb = _BLOCK
         # stage 1: r_ij, eta = H r and |eta| for both nodes (isotropic H: eta = h^-1 r,
         # not stored)
-        for p in range(nb):
-            i = pi[k0 + p]
-            j = pj[k0 + p]
-            for a in range(D):
-                br[3 * p + a] = x[i * D + a] - x[j * D + a]
-            if Geo is _Iso:
-                e = _norm(&br[3 * p], D)
-                be[2 * p] = H[i * D * D] * e
-                be[2 * p + 1] = H[j * D * D] * e
-            else:
-                be[2 * p] = _matvec_norm(&H[i * D * D], &br[3 * p], &beta[6 * p], D)
-                be[2 * p + 1] = _matvec_norm(&H[j * D * D], &br[3 * p], &beta[6 * p + 3], D)
+        _block_geometry(tag, geo, nb, &pi[k0], &pj[k0], x, H, br, beta, be)
 
         # stage 2: kernel and reciprocals, branch-free over the block
         kernel_eval_block(kind, norm, 2 * nb, be, bw, bdw)
@@ -595,13 +600,6 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
                 for a in range(D):
                     mui = mui + vq[a] * etai[a]
                     muj = muj + vq[a] * etaj[a]
-            mui = mui * bmu[2 * p]
-            muj = muj * bmu[2 * p + 1]
-            qi = _q_term(mui, cs[i], Clij, Cqij, linear, quadratic)
-            qj = _q_term(muj, cs[j], Clij, Cqij, linear, quadratic)
-            bq[2 * p] = rho[i] * qi
-            bq[2 * p + 1] = rho[j] * qj
-
             # pressure, with the optional tensile-instability correction (Monaghan 2000):
             # P -> P (1 - eps (W_i / W(1/n_per_h))^n) for P < 0, with W_i/det H_i = w(eta_i)
             Prhoi = pri[1]
@@ -613,8 +611,9 @@ cdef void _hydro_loop(const Dim* tag, const Feat* feat, const Geo* geo, _Hydro* 
                         Prhoi = Prhoi - fij * Prhoi
                     if P[j] < 0.0:
                         Prhoj = Prhoj - fij * Prhoj
-            bA[2 * p] = Prhoi + 0.5 * qi * pri[2]
-            bA[2 * p + 1] = Prhoj + 0.5 * qj * prj[2]
+            _viscous_pair(mui * bmu[2 * p], muj * bmu[2 * p + 1], cs[i], cs[j], Clij, Cqij,
+                          linear, quadratic, rho[i], rho[j], Prhoi, Prhoj, pri[2], prj[2],
+                          &bq[2 * p], &bA[2 * p])
 
         # stage 4: add each pair into its two nodes; node i's sums stay local over a run
         for p in range(nb):
@@ -829,7 +828,7 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
     cdef double sX[3]                   # no XSPH in this loop: zero, and read by no flush
     cdef double sE = 0.0
     cdef _Stats st = _stats_start()
-    cdef double e, mui, muj, qi, qj, mj, ci, cj, Ai, Aj, vr
+    cdef double e, mj, ci, cj, Ai, Aj, vr
     cdef const double* r
     cdef const double* vij
     cdef const double* Ri
@@ -891,14 +890,9 @@ cdef void _iso_loop(const Dim* tag, _Hydro* A, const double* IN) noexcept nogil:
             vr = 0.0
             for a in range(D):
                 vr = vr + vij[a] * r[a]
-            mui = vr * Ri[IH] * bmu[2 * p]
-            muj = vr * Rj[IH] * bmu[2 * p + 1]
-            qi = _q_term(mui, Ri[ICS], Cl, Cq, linear, quadratic)
-            qj = _q_term(muj, Rj[ICS], Cl, Cq, linear, quadratic)
-            bq[2 * p] = Ri[IRHO] * qi
-            bq[2 * p + 1] = Rj[IRHO] * qj
-            bA[2 * p] = Ri[IPR] + 0.5 * qi * Ri[IRI]
-            bA[2 * p + 1] = Rj[IPR] + 0.5 * qj * Rj[IRI]
+            _viscous_pair(vr * Ri[IH] * bmu[2 * p], vr * Rj[IH] * bmu[2 * p + 1], Ri[ICS],
+                          Rj[ICS], Cl, Cq, linear, quadratic, Ri[IRHO], Rj[IRHO], Ri[IPR],
+                          Rj[IPR], Ri[IRI], Rj[IRI], &bq[2 * p], &bA[2 * p])
 
         # stage 4: add each pair into its two nodes; node i's sums stay local over a run
         for p in range(nb):
