@@ -5,7 +5,9 @@ import json
 import math
 
 from . import parallel
+from ._domains import gathered
 from ._version import __version__
+from .boundaries.distributed import domain_boundary
 
 __all__ = ["build_summary", "finite", "one_line", "write_summary"]
 
@@ -38,14 +40,24 @@ def finite(obj):
     return str(obj)
 
 
+def _nodes_per_rank(db):
+    """The internal nodes each rank owns: gathered over the ranks when the nodes were
+    distributed (every rank builds the summary then), else every rank holds all of them."""
+    if domain_boundary(db) is None:
+        return [int(db.n_internal)] * int(parallel.size)
+    return [int(n) for n in parallel.comm.allgather(int(db.n_internal))]
+
+
 def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goal_time=None):
     """The content of ``summary.json`` (the keys are listed in the output guide)."""
     stats = ctrl.run_stats()
     errors = {}
     if problem.errors is not None and error is None:
-        errors = problem.errors(problem.db, ctrl.time)
+        with gathered(problem.db):
+            errors = problem.errors(problem.db, ctrl.time)
     spec = scene.spec()
     spec.pop("text", None)
+    per_rank = _nodes_per_rank(problem.db)
     integ = ctrl.integrator
     counters = {k: v for k, v in stats.items()
                 if k not in ("steps", "cycle", "time", "wall_s", "startup_s", "steps_per_s",
@@ -58,11 +70,10 @@ def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goa
         "scene_spec": spec,
         "spheral_version": __version__,
         "integrator": type(integ).__name__,
-        "n_nodes": int(problem.db.n_internal),
-        # MPI ranks, and the internal nodes each holds: every rank holds every node (no
-        # collective call here: a summary may be built on one rank alone)
+        "n_nodes": int(sum(per_rank)),
+        # MPI ranks, and the internal nodes each owns
         "ranks": int(parallel.size),
-        "nodes_per_rank": [int(problem.db.n_internal)] * int(parallel.size),
+        "nodes_per_rank": per_rank,
         "dimension": problem.db.dim,
         "goal_time": goal_time if goal_time is not None else problem.goal_time,
         "time": ctrl.time,

@@ -340,6 +340,12 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
     except (SceneError, PluginError, ValidationError) as exc:
         # the options chose something that does not exist or is out of range
         raise UsageError(f"scene {scene.name!r} cannot be built: {exc}") from None
+    from . import parallel
+
+    if parallel.size > 1:
+        # each rank owns part of the nodes (the same parts on a restart: the split of the
+        # rebuilt set-up is the split the restart files were written with)
+        parallel.distribute(problem.db)
     meta = restart_meta or {}
     goal = args.goal_time if args.goal_time is not None else meta.get("goal_time",
                                                                        problem.goal_time)
@@ -442,7 +448,15 @@ def _write_outputs(ctrl, problem, scene, out, plot):
     extra = {}
     profiles = None
     if problem.profiles is not None:
-        profiles = problem.profiles(problem.db, t)
+        import numpy as np
+
+        from ._domains import gathered
+
+        with gathered(problem.db):
+            # the whole problem's profiles on every rank, copied out of the gathered fields
+            profiles = {k: (tuple(None if a is None else np.array(a) for a in v)
+                            if isinstance(v, tuple) else np.array(v))
+                        for k, v in problem.profiles(problem.db, t).items()}
         extra["profile x"] = profiles["x"]
         for k, v in profiles.items():
             if k != "x" and isinstance(v, tuple) and v[1] is not None:

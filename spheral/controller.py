@@ -14,7 +14,9 @@ import time as _time
 
 import numpy as np
 
-from .boundaries import PeriodicBoundary
+from . import parallel
+from .boundaries import DistributedBoundary, PeriodicBoundary
+from .boundaries.distributed import domain_boundary
 from .errors import StepFailedError, ValidationError
 from .nodes import FluidNodeList
 
@@ -52,9 +54,9 @@ def conserved_totals(db):
         E = \\sum_i m_i \\left(\\tfrac12 |\\mathbf{v}_i|^2 + \\varepsilon_i\\right),
 
     with the specific thermal energy :math:`\\varepsilon_i` counted for fluid node lists
-    only. Under MPI every rank holds every node (the nodes are not divided among the
-    ranks), so the sums are this rank's, the same on every rank: summing them over the
-    ranks would count each node once per rank.
+    only. Under MPI the sums run over the nodes each rank owns and are added over the
+    ranks when :func:`spheral.parallel.distribute` divided the nodes; otherwise every rank
+    holds every node, and the sums are this rank's (the same on every rank).
     """
     dim = db.dim or 1
     mass = 0.0
@@ -70,6 +72,10 @@ def conserved_totals(db):
         ke += 0.5 * float(np.sum(m * speed2))
         if isinstance(nl, FluidNodeList):
             te += float(np.sum(m * np.asarray(nl.specific_thermal_energy.values)))
+    if domain_boundary(db) is not None:
+        sums = parallel.allreduce_sum(np.concatenate([[mass, scale, ke, te], mom]))
+        mass, scale, ke, te = (float(a) for a in sums[:4])
+        mom = sums[4:]
     return {"mass": mass, "momentum": mom, "momentum_scale": scale, "kinetic_energy": ke,
             "thermal_energy": te, "total_energy": ke + te}
 
@@ -641,7 +647,7 @@ class Controller:
             line = "  conservation (relative drift): " + ", ".join(
                 f"{k.replace('_', ' ')} {v['relative_drift']:.3e}" for k, v in cons.items())
             walls = sorted({type(b).__name__ for b in getattr(self.integrator, "boundaries", ())
-                            if not isinstance(b, PeriodicBoundary)})
+                            if not isinstance(b, (PeriodicBoundary, DistributedBoundary))})
             if walls and "momentum" in cons:
                 # walls and driven nodes exchange momentum with the gas: a change, not a drift
                 line += f" (momentum is not conserved with {', '.join(walls)})"

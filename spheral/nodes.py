@@ -63,6 +63,7 @@ class NodeList:
         # used removes itself); resized together when the node counts change
         self._attached = {}
         self._fields = {}
+        self._global_ids = None
         self.kernel_extent = _positive("kernel_extent", kernel_extent, owner)
         self.n_per_h = _positive("n_per_h", n_per_h, owner)
         self.h_min = _positive("h_min", h_min, owner)
@@ -116,6 +117,32 @@ class NodeList:
 
     def __len__(self):
         return self._n_internal
+
+    @property
+    def global_ids(self):
+        """The internal nodes' global ids (int64, read-only): the row of each node in the
+        whole problem, ``0 .. n - 1`` unless :func:`spheral.parallel.distribute` gave this
+        rank part of the nodes. Results gathered from several ranks are put in this order."""
+        ids = self._global_ids
+        if ids is None or ids.shape[0] != self._n_internal:
+            ids = np.arange(self._n_internal, dtype=np.int64)
+            if self._global_ids is not None and self._global_ids.size:
+                # nodes added after a distribution: new ids after every id this rank knows
+                k = min(self._global_ids.shape[0], self._n_internal)
+                ids[:k] = self._global_ids[:k]
+                ids[k:] = self._global_ids.max() + 1 + np.arange(self._n_internal - k)
+            ids.setflags(write=False)
+            self._global_ids = ids
+        return ids
+
+    def _set_global_ids(self, ids):
+        ids = np.array(ids, dtype=np.int64)
+        if ids.shape != (self._n_internal,):
+            raise ValidationError(
+                f"node list {self._name!r}: {ids.shape[0] if ids.ndim else 0} global ids for "
+                f"{self._n_internal} internal nodes")
+        ids.setflags(write=False)
+        self._global_ids = ids
 
     def set_ghost_count(self, n_ghost):
         """Resize every field to hold ``n_ghost`` ghosts.

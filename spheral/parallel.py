@@ -47,6 +47,8 @@ __all__ = [
     "allreduce_max",
     "allreduce_sum",
     "barrier",
+    "distribute",
+    "gathered",
 ]
 
 NO_MPI_ENV = "SPHERAL_NO_MPI"
@@ -228,6 +230,20 @@ def barrier():
         c.Barrier()
     except Exception as exc:
         raise ParallelError(f"MPI barrier failed on rank {c.Get_rank()}: {exc}") from exc
+
+
+def distribute(db, weights=None, comm=None):
+    """Divide the nodes of ``db`` over the MPI ranks along a Morton curve; see
+    :func:`spheral._domains.distribute` (a no-op returning None with one rank)."""
+    from ._domains import distribute as _distribute
+    return _distribute(db, weights=weights, comm=comm)
+
+
+def gathered(db, comm=None):
+    """Context manager: the whole problem's nodes on every rank, in global-id order, inside
+    the block; see :func:`spheral._domains.gathered`."""
+    from ._domains import gathered as _gathered
+    return _gathered(db, comm=comm)
 
 
 def _reset_for_tests():

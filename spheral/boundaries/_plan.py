@@ -27,6 +27,7 @@ from ..field import Field, FieldList
 from ..field_names import HydroFieldNames as HFN
 from . import base as _base
 from .base import Boundary
+from .distributed import DistributedBoundary
 
 __all__ = ["GhostPlan", "ghost_plan", "refresh_ghosts", "refresh_fields"]
 
@@ -277,7 +278,15 @@ def refresh_fields(db, boundaries, fields, positions_and_H=False):
     GhostPlan or None
         The plan used, None for the boundaries' own methods.
     """
-    plan = ghost_plan(db, boundaries)
+    if type(boundaries) is not tuple:
+        boundaries = tuple(boundaries)
+    domain = None
+    if boundaries and isinstance(boundaries[-1], DistributedBoundary):
+        # the other ranks' nodes, after every physical boundary: the physical ones keep
+        # their compiled plan, and the domain exchanges all the fields in one go
+        boundaries, domain = boundaries[:-1], boundaries[-1]
+        fields = [f for f in _expand(fields) if isinstance(f, Field)]
+    plan = ghost_plan(db, boundaries) if boundaries else None
     if plan is None:
         fields = [f for f in _expand(fields) if isinstance(f, Field)]
         for b in boundaries:
@@ -285,13 +294,17 @@ def refresh_fields(db, boundaries, fields, positions_and_H=False):
                 b.update_ghost_nodes(db)
             for f in fields:
                 b.apply_ghost_boundary(f)
-        return None
-    left = plan.refresh(fields, positions_and_H)
-    for b in plan.boundaries if left else ():
+    else:
+        left = plan.refresh(fields, positions_and_H)
+        for b in plan.boundaries if left else ():
+            if positions_and_H:
+                b.update_ghost_nodes(db)
+            for f in left:
+                b.apply_ghost_boundary(f)
+    if domain is not None:
         if positions_and_H:
-            b.update_ghost_nodes(db)
-        for f in left:
-            b.apply_ghost_boundary(f)
+            domain.update_ghost_nodes(db)
+        domain.apply_ghost_boundaries(fields)
     return plan
 
 

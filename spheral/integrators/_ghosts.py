@@ -22,6 +22,7 @@ import time
 
 from ..boundaries._plan import refresh_fields
 from ..boundaries.base import Boundary
+from ..boundaries.distributed import domain_boundary
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
 from ._hooks import eos_floor
@@ -53,13 +54,18 @@ class GhostsAndConnectivity:
 
     # -- boundaries and requirements ----------------------------------------------------------
     def unique_boundary_conditions(self):
-        """Every boundary attached to some package, once, in first-seen order."""
-        seen, out = set(), []
+        """Every boundary attached to some package, once, in first-seen order; the
+        DataBase's :class:`~spheral.boundaries.DistributedBoundary` (after
+        :func:`spheral.parallel.distribute`) last."""
+        domain = domain_boundary(self.db)
+        seen, out = {id(domain)}, []
         for p in self._packages:
             for b in p.boundaries:
                 if id(b) not in seen:
                     seen.add(id(b))
                     out.append(b)
+        if domain is not None:
+            out.append(domain)
         return out
 
     @property
@@ -78,6 +84,13 @@ class GhostsAndConnectivity:
         self.require_overlap_connectivity = ro
         self.require_intersection_connectivity = ri
         self.require_connectivity = rc or rg or ro or ri
+        domain = domain_boundary(self.db)
+        if domain is not None:
+            # a distributed DataBase: every package pairs with the other ranks' nodes
+            # through the domain boundary, last, after the physical boundaries
+            for p in self._packages:
+                if not any(b is domain for b in p.boundaries):
+                    p.append_boundary(domain)
         self._boundaries = tuple(self.unique_boundary_conditions())
         # the packages that keep data between calls outside the State (Physics.save_cache)
         self._cached_packages = tuple(

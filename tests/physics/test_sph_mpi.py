@@ -1,19 +1,13 @@
-"""SPH runs under ``mpiexec -n 2`` give the serial result bit for bit (every rank runs the
-whole problem; the ranks agree on every dt through the global minimum)."""
+"""SPH runs under ``mpiexec -n 2`` of a set-up not distributed (every rank runs the whole
+problem) give the serial result bit for bit: the ranks agree on every dt through the global
+minimum. The divided runs are tested in tests/mpi."""
 
-import os
-import subprocess
-import sys
 import textwrap
-from pathlib import Path
 
 import pytest
+from mpirun import MPIEXEC, needs_mpiexec, stdout
 
-ROOT = Path(__file__).resolve().parents[2]
-MPIEXEC = Path(sys.executable).parent / "mpiexec"
-
-pytestmark = [pytest.mark.mpi,
-              pytest.mark.skipif(not MPIEXEC.exists(), reason="mpiexec not found")]
+pytestmark = needs_mpiexec
 
 # a walled 1D Sod run and a few steps of the 2D Noh quarter disc (wall ghosts, edges)
 SCRIPT = textwrap.dedent("""
@@ -45,16 +39,7 @@ SCRIPT = textwrap.dedent("""
 
 
 def _stdout(cmd, no_mpi, script=SCRIPT, args=()):
-    """What ``script`` prints, run under ``cmd`` (a launcher, or [] for a serial run)."""
-    env = dict(os.environ)
-    env.pop("SPHERAL_NO_MPI", None)
-    if no_mpi:
-        env["SPHERAL_NO_MPI"] = "1"
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    out = subprocess.run(cmd + [sys.executable, "-c", script, *args], env=env,
-                         capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    return out.stdout
+    return stdout(cmd, no_mpi, script, args)
 
 
 def _run(cmd, no_mpi):
@@ -70,8 +55,9 @@ def test_two_ranks_reproduce_the_serial_run():
     assert int(serial[2].split(":")[0]) == 15
 
 
-# the conservation totals and summary.json of a 2-rank run: each rank holds every node, so
-# the totals are one copy's (not the sum of the copies) and the summary says so
+# the conservation totals and summary.json of a 2-rank run: a set-up built on every rank
+# holds every node there (its totals are one copy's, not the sum of the copies), and
+# `spheral run` divides the nodes between the ranks, whose totals add up to the serial ones
 TOTALS = textwrap.dedent("""
     import json, sys
     from spheral import parallel
@@ -91,7 +77,7 @@ TOTALS = textwrap.dedent("""
 """)
 
 
-def test_two_ranks_report_one_copy_of_the_totals(tmp_path):
+def test_two_ranks_report_the_whole_problems_totals(tmp_path):
     res = {}
     for cmd in ([], [str(MPIEXEC), "-n", "2"]):
         out = _stdout(cmd, not cmd, TOTALS, [str(tmp_path)])
@@ -99,6 +85,11 @@ def test_two_ranks_report_one_copy_of_the_totals(tmp_path):
     (serial,), (two,) = res[False], res[True]
     _, m, n, ranks, n_list, final = serial.split(" ", 5)
     assert n == "56" and ranks == "1" and n_list == "[56]" and float(final) == float(m)
-    # the same mass on both ranks, the serial one; ranks, nodes per rank; the summary's
-    # mass is one copy's
-    assert two == f"RESULT {m} {m} {n} 2 [{n}, {n}] {final}"
+    # the same mass on both ranks' copies, the serial one; the run's nodes divided between
+    # the ranks, and the summary's mass the whole tube's
+    _, m0, m1, n2, ranks2, rest = two.split(" ", 5)
+    per_rank, final2 = rest.rsplit(" ", 1)
+    assert m0 == m1 == m and n2 == n and ranks2 == "2"
+    counts = [int(c) for c in per_rank.strip("[]").split(",")]
+    assert len(counts) == 2 and min(counts) > 0 and sum(counts) == 56
+    assert float(final2) == pytest.approx(float(final), rel=1e-12)

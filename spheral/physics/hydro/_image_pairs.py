@@ -6,6 +6,7 @@ import numpy as np
 
 from ..._kernels import _ghost_pairs
 from ...boundaries._plan import ghost_plan
+from ...boundaries.distributed import DistributedBoundary
 from ...field_names import HydroFieldNames as HFN
 
 __all__ = ["ghost_sets", "image_pairs", "unpaired"]
@@ -42,6 +43,12 @@ def ghost_sets(lay, boundaries):
     root = np.arange(n, dtype=np.int64)
     walls = np.zeros(n, dtype=np.int64)
     for bi, bnd in enumerate(boundaries if len(boundaries) <= 62 else ()):
+        if isinstance(bnd, DistributedBoundary):
+            # another rank's nodes: their pairs are internal pairs of the whole problem
+            # (the owning rank has the mirror pair), so they take the symmetric split
+            for _, nl, s, ni in lay.segments():
+                internal[bnd.ghost_nodes(nl) + s] = 1
+            continue
         for _, nl, s, ni in lay.segments():
             if nl not in getattr(bnd, "node_lists", ()):
                 continue

@@ -1,0 +1,222 @@
+"""Domain decomposition under ``mpiexec``: each rank owns part of the nodes
+(:func:`spheral.parallel.distribute`), pairs across ranks go through the
+DistributedBoundary, and the gathered result is the serial run's.
+
+The runs are short (two cores): a whole Sod tube, 40 steps of the 2D Noh quarter disc and
+30 of the 3D Sedov octant, on 2 ranks, and a Sod tube on 3.
+"""
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+from mpirun import launcher, needs_mpiexec, stdout
+
+pytestmark = needs_mpiexec
+
+# runs a scene for some steps, distributed when there are several ranks, and writes the
+# gathered fields (in global-id order), the totals and the error norms
+RUN = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from spheral import parallel
+    from spheral.controller import conserved_totals
+    from spheral.scenes import load
+
+    out, scene, steps, opts = sys.argv[1], sys.argv[2], int(sys.argv[3]), json.loads(sys.argv[4])
+    p = load(scene, **opts).build()
+    if parallel.size > 1:
+        assert parallel.distribute(p.db) is not None
+    integ = p.integrator
+    taken = 0
+    while integ.current_time < p.goal_time * (1 - 1e-12) and taken != steps:
+        integ.step(p.goal_time)
+        taken += 1
+    totals = conserved_totals(p.db)
+    owned = parallel.comm.allgather(p.db.n_internal) if parallel.size > 1 else [p.db.n_internal]
+    with parallel.gathered(p.db):
+        fields = {nl.name + ":" + k: np.array(getattr(nl, k).values)
+                  for nl in p.db.node_lists
+                  for k in ("position", "velocity", "mass_density", "specific_thermal_energy",
+                            "H")}
+        ids = {nl.name: np.array(nl.global_ids) for nl in p.db.node_lists}
+        errors = {k: v["L1"] for k, v in p.errors(p.db, integ.current_time).items()}
+    if parallel.rank == 0:
+        np.savez(out + ".npz", **fields)
+        json.dump({"cycle": integ.current_cycle, "time": integ.current_time,
+                   "mass": totals["mass"], "energy": totals["total_energy"],
+                   "momentum": list(map(float, totals["momentum"])), "errors": errors,
+                   "owned": owned, "ids": {k: v.tolist() == list(range(v.size))
+                                           for k, v in ids.items()}},
+                  open(out + ".json", "w"))
+""")
+
+CASES = {
+    "sod": ("sod", -1, {"n": 100}),
+    "noh-2d": ("noh", 40, {"geometry": "cylindrical", "n": 20}),
+    "sedov-3d": ("sedov", 30, {"geometry": "spherical", "n": 8}),
+}
+
+
+def _run(tmp_path, case, ranks):
+    scene, steps, opts = CASES[case]
+    out = tmp_path / f"{case}-{ranks or 1}"
+    stdout(launcher(ranks), ranks is None, RUN, [out, scene, steps, json.dumps(opts)])
+    with open(str(out) + ".json") as f:
+        return np.load(str(out) + ".npz"), json.load(f)
+
+
+@pytest.mark.parametrize("case,ranks", [("sod", 2), ("noh-2d", 2), ("sedov-3d", 2),
+                                        ("sod", 3)])
+def test_distributed_run_gives_the_serial_result(tmp_path, case, ranks):
+    serial, s_info = _run(tmp_path, case, None)
+    dist, d_info = _run(tmp_path, case, ranks)
+    assert d_info["cycle"] == s_info["cycle"] and d_info["time"] == s_info["time"]
+    # every rank owned some of the nodes, each node once, in the serial order when gathered
+    assert len(d_info["owned"]) == ranks and min(d_info["owned"]) > 0
+    assert sum(d_info["owned"]) == sum(s_info["owned"])
+    assert all(d_info["ids"].values())
+    for k in serial.files:
+        a, b = serial[k], dist[k]
+        assert a.shape == b.shape, k
+        assert np.abs(a - b).sum() <= 1e-10 * np.abs(a).sum(), k
+    for k in ("mass", "energy"):
+        assert d_info[k] == pytest.approx(s_info[k], rel=1e-12, abs=0.0), k
+    assert np.allclose(d_info["momentum"], s_info["momentum"], rtol=1e-12, atol=1e-14)
+    for k, v in s_info["errors"].items():
+        assert d_info["errors"][k] == pytest.approx(v, rel=1e-8), k
+
+
+# a 2D lattice against a wall at y = 0 (the Morton split runs across it, between x < 1/2
+# and x > 1/2, so both ranks touch the wall): linear vector and tensor fields, refreshed through
+# the wall and the domain boundary; every ghost must carry the value of the point it
+# stands for (its own position, or its mirror image through the wall for wall ghosts that
+# another rank made and sent)
+GHOSTS = textwrap.dedent("""
+    import numpy as np
+    import spheral as sph
+    from spheral import parallel
+    from spheral.boundaries import refresh_ghosts
+
+    n = 12
+    g = (np.arange(n) + 0.5) / n
+    x = np.stack([a.ravel() for a in np.meshgrid(g, g, indexing="ij")], axis=1)
+    nl = sph.NodeList("gas", n=x.shape[0], dim=2)
+    nl.position.values[...] = x
+    nl.H.values[...] = np.eye(2)[None] * n / 1.5
+    db = sph.DataBase([nl])
+    domain = parallel.distribute(db)
+    A = np.array([[1.0, 2.0], [3.0, -1.0]])
+    vec = lambda y: y @ A.T + np.array([0.25, -0.5])
+    ten = lambda y: np.einsum("ka,kb->kab", vec(y), y)
+    nl.velocity.values[...] = vec(nl.position.values)
+    T = sph.Field("T", nl, (2, 2))
+    T.values[...] = ten(nl.position.values)
+    wall = sph.ReflectingBoundary((0.0, 0.0), (0.0, 1.0))
+    refresh_ghosts(db, [wall, domain])
+    refresh_ghosts(db, [wall, domain], [nl.velocity, T])
+    R = np.diag([1.0, -1.0])
+    ok = bad = remote_mirrors = 0
+    xg = nl.position.all_values[nl.n_internal:]
+    vg = nl.velocity.all_values[nl.n_internal:]
+    Tg = T.all_values[nl.n_internal:]
+    mirror = xg[:, 1] < 0.0
+    y = np.where(mirror[:, None], xg @ R, xg)
+    want_v = np.where(mirror[:, None], vec(y) @ R, vec(y))
+    want_T = np.where(mirror[:, None, None], np.einsum("ab,kbc,cd->kad", R, ten(y), R), ten(y))
+    recv = domain.ghost_nodes(nl) - nl.n_internal
+    remote_mirrors = int(mirror[recv].sum())
+    err = max(np.abs(vg - want_v).max(initial=0.0), np.abs(Tg - want_T).max(initial=0.0))
+    lines = parallel.comm.gather(f"RESULT {parallel.rank} {recv.size} {remote_mirrors} "
+                                 f"{float(err)!r}", root=0)
+    if parallel.rank == 0:
+        print("\\n".join(lines), flush=True)
+""")
+
+
+def test_ghost_exchange_carries_vectors_and_tensors_through_a_wall_on_another_rank():
+    lines = [ln.split() for ln in stdout(launcher(2), False, GHOSTS).splitlines()
+             if ln.startswith("RESULT")]
+    assert sorted(int(r[1]) for r in lines) == [0, 1]
+    for _, rank, received, mirrors, err in lines:
+        assert int(received) > 0, rank
+        assert float(err) < 1e-13, rank
+    # the wall ghosts a rank made were sent to the other where they are in reach
+    assert sum(int(r[3]) for r in lines) > 0
+
+
+# nodes moved after a first split are divided again as they lie: every id once
+REDISTRIBUTE = textwrap.dedent("""
+    import numpy as np
+    import spheral as sph
+    from spheral import parallel
+
+    rng = np.random.default_rng(4)
+    N = 300
+    a = sph.NodeList("a", n=N, dim=3)
+    b = sph.NodeList("b", n=N // 3, dim=3)
+    for k, nl in enumerate((a, b)):
+        nl.position.values[...] = np.random.default_rng(k).random((nl.n_internal, 3))
+        nl.mass.values[...] = np.arange(nl.n_internal) + 1000.0 * k
+    db = sph.DataBase([a, b])
+    parallel.distribute(db)
+    first = [nl.n_internal for nl in db.node_lists]
+    for nl in db.node_lists:
+        nl.position.values[...] = 1.0 - nl.position.values      # every node moves
+    parallel.distribute(db)
+    for nl in db.node_lists:
+        ids = np.concatenate(parallel.comm.allgather(np.array(nl.global_ids)))
+        mass = np.concatenate(parallel.comm.allgather(np.array(nl.mass.values)))
+        once = bool(np.array_equal(np.sort(ids), np.arange(ids.size)))
+        kept = bool(np.array_equal(mass[np.argsort(ids)] % 1000.0, np.arange(ids.size)))
+        lines = parallel.comm.gather(f"RESULT {parallel.rank} {nl.name} {nl.n_internal} "
+                                     f"{ids.size} {once} {kept}", root=0)
+        if parallel.rank == 0:
+            print("\\n".join(lines), flush=True)
+""")
+
+
+def test_redistribution_keeps_every_node_exactly_once():
+    lines = [ln.split()[1:] for ln in stdout(launcher(2), False, REDISTRIBUTE).splitlines()
+             if ln.startswith("RESULT")]
+    assert len(lines) == 4
+    for rank, name, owned, total, once, kept in lines:
+        assert once == "True" and kept == "True", (rank, name)
+        assert int(owned) > 0
+    for name, total in (("a", 300), ("b", 100)):
+        assert sum(int(r[2]) for r in lines if r[1] == name) == total
+
+
+def _summary(out):
+    with open(out / "summary.json") as f:
+        return json.load(f)
+
+
+def _cli(cmd, *args):
+    script = ("import sys; from spheral.cli import main; "
+              "raise SystemExit(main(sys.argv[1:]))")
+    return stdout(cmd, not cmd, script, args)
+
+
+def test_cli_run_restart_and_summary_on_two_ranks(tmp_path):
+    """``mpiexec -n 2 spheral run sod`` divides the tube, says so in summary.json, writes a
+    restart file per rank, and ``spheral restart`` of one of them ends where the
+    uninterrupted serial run ends."""
+    serial, two, again = tmp_path / "serial", tmp_path / "two", tmp_path / "again"
+    _cli([], "run", "sod", "--set", "n=50", "--out", serial, "--no-plot", "--no-progress")
+    _cli(launcher(2), "run", "sod", "--set", "n=50", "--out", two, "--no-plot",
+         "--no-progress", "--restart-every", "20")
+    files = sorted(p.name for p in (two / "restart").iterdir())
+    assert "sod_cycle000020_rank0000.h5" in files and "sod_cycle000020_rank0001.h5" in files
+    s = _summary(two)
+    assert s["ranks"] == 2 and sum(s["nodes_per_rank"]) == s["n_nodes"] == 56
+    assert min(s["nodes_per_rank"]) > 0
+    _cli(launcher(2), "restart", two / "restart" / "sod_cycle000020.h5", "--out", again,
+         "--no-plot", "--no-progress")
+    a, b = _summary(serial), _summary(again)
+    assert b["status"] == "ok" and b["cycle"] == a["cycle"]
+    for k, v in a["errors"].items():
+        assert b["errors"][k]["L1"] == pytest.approx(v["L1"], rel=1e-8), k
+    assert b["conservation"]["mass"]["final"] == pytest.approx(
+        a["conservation"]["mass"]["final"], rel=1e-12)
