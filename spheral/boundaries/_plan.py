@@ -303,7 +303,9 @@ def refresh_fields(db, boundaries, fields, positions_and_H=False):
                 b.apply_ghost_boundary(f)
     if domain is not None:
         if positions_and_H:
-            domain.update_ghost_nodes(db)
+            # the positions and H in the same messages as the fields
+            own = [f for nl in db.node_lists for f in (nl.position, nl.H)]
+            fields = own + [f for f in fields if not any(f is g for g in own)]
         domain.apply_ghost_boundaries(fields)
     return plan
 

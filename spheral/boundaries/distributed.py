@@ -11,10 +11,13 @@ ghosts those make near a wall can be sent too):
 * :meth:`~DistributedBoundary.update_ghost_nodes` exchanges their positions and H,
   :meth:`~DistributedBoundary.apply_ghost_boundary` the values of one field.
 
-"Within reach": a row k is sent to rank p when its distance to the bounding box of p's
-internal nodes is at most the larger of its own support radius and the largest support
-radius of p's nodes, which holds every pair the neighbour search can make (an SPH pair
-needs ``|x_i - x_j|`` within the support of one of the two nodes).
+"Within reach": every rank publishes the cells of one grid (half the smallest median
+support radius wide) that hold its internal nodes, of every node list, with the largest
+support radius in each; a row k with support radius R is sent to rank p when one of p's
+cells lies within ``ceil(R / width)`` cells of k's cell in every direction, or k's cell
+lies within ``ceil(r / width)`` cells of a cell of p whose largest radius is r. That holds
+every pair the neighbour search can make (an SPH pair needs ``|x_i - x_j|`` within the
+support of one of the two nodes), also between different node lists.
 
 The exchanges are point-to-point between the ranks that send each other rows, and each
 rank must refresh the same fields in the same order: packages refresh their ghosts through
@@ -102,34 +105,32 @@ class DistributedBoundary:
         size, rank = comm.Get_size(), comm.Get_rank()
         GHOST_EPOCH[0] += 1
         self._sets = {}
-        for nl in db.node_lists:
-            n_int, n_all = nl.n_internal, nl.num_nodes
-            x = nl.position.all_values[:n_all]
-            R = extent_factor * support_radius(nl.H.all_values[:n_all], nl.kernel_extent)
-            if n_int:
-                box = (x[:n_int].min(axis=0), x[:n_int].max(axis=0), float(R[:n_int].max()))
-            else:
-                box = None
-            boxes = comm.allgather(box)
-            sends = []
-            counts = [0] * size
-            for p, other in enumerate(boxes):
-                if p == rank or other is None or n_all == 0:
-                    continue
-                lo, hi, reach = other
-                gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-                rows = (np.sqrt((gap * gap).sum(axis=1)) <= np.maximum(R, reach)).nonzero()[0]
-                if rows.size:
-                    sends.append((p, rows.astype(np.int64)))
-                    counts[p] = int(rows.size)
-            incoming = comm.alltoall(counts)
+        lists = db.node_lists
+        rows = [(nl.position.all_values[:nl.num_nodes],
+                 extent_factor * support_radius(nl.H.all_values[:nl.num_nodes],
+                                                nl.kernel_extent)) for nl in lists]
+        cells, grid = _occupied_cells(comm, lists, rows)
+        others = comm.allgather(cells)
+        sends = {nl.name: [] for nl in lists}
+        counts = {nl.name: [0] * size for nl in lists}
+        for p, theirs in enumerate(others):
+            if p == rank or theirs is None:
+                continue
+            for nl, (x, R) in zip(lists, rows):
+                sel = _within_reach(x, R, theirs, grid)
+                if sel.size:
+                    sends[nl.name].append((p, sel))
+                    counts[nl.name][p] = int(sel.size)
+        for nl in lists:
+            incoming = comm.alltoall(counts[nl.name])
+            n_all = nl.num_nodes
             recvs, first = [], n_all
             for p, c in enumerate(incoming):
                 if c:
                     recvs.append((p, first, int(c)))
                     first += int(c)
             nl.set_ghost_count(nl.n_ghost + (first - n_all))
-            self._sets[nl.name] = _Exchange(nl, sends, recvs, n_all, first - n_all)
+            self._sets[nl.name] = _Exchange(nl, sends[nl.name], recvs, n_all, first - n_all)
         self.update_ghost_nodes(db)
 
     def update_ghost_nodes(self, db=None):
@@ -214,6 +215,85 @@ class DistributedBoundary:
         comm = self.comm
         return (f"DistributedBoundary(rank {comm.Get_rank()} of {comm.Get_size()}, "
                 f"{self.num_ghost_nodes} ghosts)")
+
+
+_MAX_CELLS_AWAY = 32          # rows reaching further are sent whatever lies there
+_MAX_GRID = 1 << 24            # cells of the grid a peer's occupancy is looked up in
+
+
+def _occupied_cells(comm, lists, rows):
+    """The grid of every rank (one origin and width: the smallest corner of all rows and half
+    the smallest median support radius of the internal nodes), and this rank's cells that hold
+    internal nodes of some node list with the largest support radius of each (None on a
+    rank without nodes)."""
+    radii = np.concatenate([R[:nl.n_internal] for nl, (_, R) in zip(lists, rows)])
+    xs = [x for x, _ in rows if x.shape[0]]
+    dim = lists[0].dim if lists else 1
+    corner = np.min([x.min(axis=0) for x in xs], axis=0) if xs else np.full(dim, np.inf)
+    local = np.concatenate([[0.5 * float(np.median(radii)) if radii.size else np.inf], corner])
+    glob = np.empty_like(local)
+    comm.Allreduce(local, glob, op=_min_op())
+    width, origin = float(glob[0]), glob[1:]
+    if not radii.size:
+        return None, (origin, width)
+    if not (np.isfinite(width) and width > 0.0):
+        raise ParallelError(f"DistributedBoundary: the nodes' support radii give no cell "
+                            f"width (smallest median {width!r})")
+    x = np.concatenate([x[:nl.n_internal] for nl, (x, _) in zip(lists, rows)])
+    keys = np.floor((x - origin) / width).astype(np.int64)
+    lo = keys.min(axis=0)
+    dims = keys.max(axis=0) - lo + 1
+    flat = np.ravel_multi_index(tuple((keys - lo).T), tuple(dims))
+    cells, inverse = np.unique(flat, return_inverse=True)
+    reach = np.zeros(cells.size)
+    np.maximum.at(reach, inverse, radii)
+    cells = np.stack(np.unravel_index(cells, tuple(dims)), axis=1) + lo
+    return (cells, reach), (origin, width)
+
+
+def _within_reach(x, R, theirs, grid):
+    """The rows of ``x`` (support radii ``R``) another rank's nodes can pair with, from its
+    occupied cells: rows with one of its cells within ``ceil(R / width)`` cells of their
+    own (|x_i - x_k| <= R_k), or within ``ceil(r / width)`` cells of a cell whose largest
+    radius is r (|x_i - x_k| <= R_i)."""
+    from scipy.ndimage import maximum_filter
+
+    cells, reach = theirs
+    origin, width = grid
+    n = x.shape[0]
+    if n == 0:
+        return np.empty(0, dtype=np.int64)
+    mine = np.floor((x - origin) / width).astype(np.int64)
+    m_row = np.ceil(R / width).astype(np.int64)
+    m_cell = np.ceil(reach / width).astype(np.int64)
+    far = m_row > _MAX_CELLS_AWAY
+    pad = int(min(max(m_cell.max(), m_row[~far].max(initial=0)), _MAX_CELLS_AWAY))
+    lo = cells.min(axis=0) - pad
+    dims = cells.max(axis=0) + pad - lo + 1
+    if m_cell.max() > _MAX_CELLS_AWAY or np.prod(dims.astype(np.float64)) > _MAX_GRID:
+        return np.arange(n, dtype=np.int64)          # too coarse a grid: send every row
+    occupied = np.zeros(tuple(dims), dtype=np.uint8)
+    occupied[tuple((cells - lo).T)] = 1
+    reached = np.zeros_like(occupied)
+    for m in np.unique(m_cell):
+        g = np.zeros_like(occupied)
+        g[tuple((cells[m_cell == m] - lo).T)] = 1
+        reached |= maximum_filter(g, size=2 * int(m) + 1, mode="constant")
+    at = mine - lo
+    inside = np.all((at >= 0) & (at < dims), axis=1)
+    send = far.copy()
+    rows = inside.nonzero()[0]
+    send[rows] |= reached[tuple(at[rows].T)].astype(bool)
+    for m in np.unique(m_row[rows]):
+        pick = rows[m_row[rows] == m]
+        near = maximum_filter(occupied, size=2 * int(m) + 1, mode="constant")
+        send[pick] |= near[tuple(at[pick].T)].astype(bool)
+    return send.nonzero()[0].astype(np.int64)
+
+
+def _min_op():
+    from mpi4py import MPI
+    return MPI.MIN
 
 
 def _waitall(reqs):

@@ -12,7 +12,9 @@ import time
 import numpy as np
 
 from .._kernels import _policy_ops as _ops
-from ..errors import DomainError
+from .. import parallel
+from ..boundaries.distributed import domain_boundary
+from ..errors import DomainError, NonFiniteError
 from ..field import Field
 from ..field_names import KEY_SEPARATOR
 from ..field_names import HydroFieldNames as HFN
@@ -106,12 +108,33 @@ class PackageHooks:
         """``state.update(derivs, multiplier, t, dt, dependent_only)``, timed and counted."""
         t0 = _perf()
         self._where = ("State.update", None)
-        state.update(derivs, multiplier, t, dt, dependent_only=dependent_only)
-        if self.domain_tolerance is not None or self._eos_floors:
-            self._check_domain(state)
+        if domain_boundary(self.db) is None:
+            state.update(derivs, multiplier, t, dt, dependent_only=dependent_only)
+            if self.domain_tolerance is not None or self._eos_floors:
+                self._check_domain(state)
+        else:
+            self._update_on_every_rank(state, derivs, multiplier, t, dt, dependent_only)
         self._where = None
         self.stats["state_updates"] += 1
         self.stats["phase_seconds"]["update"] += _perf() - t0
+
+    def _update_on_every_rank(self, state, derivs, multiplier, t, dt, dependent_only):
+        # a divided problem: a failed try on one rank is a failed try on all (they retry
+        # together; a rank going on alone would wait for the others' ghosts for ever)
+        failure = None
+        try:
+            state.update(derivs, multiplier, t, dt, dependent_only=dependent_only)
+            if self.domain_tolerance is not None or self._eos_floors:
+                self._check_domain(state)
+        except (DomainError, NonFiniteError) as exc:
+            failure = exc
+        code = parallel.allreduce_max(0 if failure is None else
+                                      1 if isinstance(failure, DomainError) else 2)
+        if failure is None and code:
+            cls = DomainError if code == 1 else NonFiniteError
+            failure = cls(f"the update of another MPI rank failed ({cls.__name__})")
+        if failure is not None:
+            raise failure
 
     def _check_domain(self, state):
         """Hold the density and thermal energy of every fluid node list to the equation of
