@@ -2,8 +2,8 @@
 
 The smallest positive package vote, times the multiplier, limited by the growth factor and
 ``[dt_min, dt_max]`` (a vote below ``dt_min`` fails the step unless ``clamp_dt_min``), the
-global minimum over MPI ranks; the limiter and its reason are kept for messages and
-``summary.json``.
+global minimum over MPI ranks; the limiter and its reason (with the limiting rank, when it
+is another) are kept for messages and ``summary.json``.
 """
 
 import math
@@ -112,11 +112,15 @@ class DtSelection:
             raise TimeStepError(
                 f"{self.name}: no finite positive dt (got {dt!r}): no package voted a positive "
                 "dt and dt_max is infinite; set dt_max or give a package a dt vote")
-        local = dt
-        dt = parallel.allreduce_min(dt)
-        if dt != local:
-            limiter, reason = "another MPI rank", "global minimum over MPI ranks"
         label = limiter if isinstance(limiter, str) else limiter.label()
+        if parallel.size > 1:
+            # the global minimum, with the limiting rank's limiter and reason (the first
+            # such rank where several vote the same dt)
+            votes = parallel.comm.allgather((dt, label, reason))
+            rank = min(range(len(votes)), key=lambda r: (votes[r][0], r))
+            dt, label, reason = votes[rank]
+            if rank != parallel.rank:
+                label = f"{label} on MPI rank {rank}"
         self._dt_choice = (dt, label, reason)
         return dt, label, reason
 

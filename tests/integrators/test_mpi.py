@@ -48,5 +48,6 @@ def test_dt_is_the_global_minimum_over_ranks():
                          capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     lines = sorted(out.stdout.strip().splitlines())
-    assert lines == ["0 0.04 0.08 another MPI rank refused",
+    # rank 0 names the package of the rank that limited the step
+    assert lines == ["0 0.04 0.08 rank1 on MPI rank 1 refused",
                      "1 0.04 0.08 rank1 refused"]
