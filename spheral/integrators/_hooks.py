@@ -7,12 +7,13 @@ combined stage helpers and restore points built on them. Each hook records which
 it is running (for error messages) and adds its wall time to ``stats["phase_seconds"]``.
 """
 
+import sys
 import time
 
 import numpy as np
 
-from .._kernels import _policy_ops as _ops
 from .. import parallel
+from .._kernels import _policy_ops as _ops
 from ..boundaries.distributed import domain_boundary
 from ..errors import DomainError, NonFiniteError
 from ..field import Field
@@ -40,6 +41,39 @@ def _domain_error(field, nl, lo, hi, wanted):
         f"the update left {field.name!r} of node list {nl.name!r} outside the equation of "
         f"state's domain ({field.name} {wanted}) at {bad.size} node(s), first indices "
         f"{bad[:8].tolist()}, values {v[bad[:4]].tolist()}")
+
+
+#: Seconds a rank whose update failed waits for the others to learn of it. A failure inside
+#: an update can come before a ghost exchange that the other ranks are then waiting in;
+#: past this wait the failing rank ends the whole MPI job with its error instead of
+#: leaving every rank waiting for ever.
+FAILURE_WAIT_SECONDS = 60.0
+
+
+def _agree(code, failure):
+    """The largest ``code`` over the ranks (a non-blocking reduction that a failed rank
+    gives up on after :data:`FAILURE_WAIT_SECONDS`, aborting the job with its error)."""
+    comm = parallel.comm
+    send = np.array([code], dtype=np.int64)
+    out = np.zeros(1, dtype=np.int64)
+    from mpi4py import MPI
+
+    req = comm.Iallreduce(send, out, op=MPI.MAX)
+    if failure is None:
+        req.Wait()
+        return int(out[0])
+    deadline = _perf() + FAILURE_WAIT_SECONDS
+    while not req.Test():
+        if _perf() > deadline:
+            sys.stderr.write(
+                f"spheral: MPI rank {comm.Get_rank()}: the update failed ({failure}) while "
+                f"the other ranks did not reach the point where they learn of it within "
+                f"{FAILURE_WAIT_SECONDS:g} s (they wait in a ghost exchange); ending the "
+                "MPI job\n")
+            sys.stderr.flush()
+            comm.Abort(1)
+        time.sleep(1e-4)
+    return int(out[0])
 
 
 class PackageHooks:
@@ -128,8 +162,8 @@ class PackageHooks:
                 self._check_domain(state)
         except (DomainError, NonFiniteError) as exc:
             failure = exc
-        code = parallel.allreduce_max(0 if failure is None else
-                                      1 if isinstance(failure, DomainError) else 2)
+        code = _agree(0 if failure is None else 1 if isinstance(failure, DomainError) else 2,
+                      failure)
         if failure is None and code:
             cls = DomainError if code == 1 else NonFiniteError
             failure = cls(f"the update of another MPI rank failed ({cls.__name__})")

@@ -220,3 +220,56 @@ def test_cli_run_restart_and_summary_on_two_ranks(tmp_path):
         assert b["errors"][k]["L1"] == pytest.approx(v["L1"], rel=1e-8), k
     assert b["conservation"]["mass"]["final"] == pytest.approx(
         a["conservation"]["mass"]["final"], rel=1e-12)
+
+
+# a try that fails on rank 1 alone: a planted DomainError in the domain check that follows
+# its third update, or (INSIDE) in its third State.update itself, before the compatible
+# energy's ghost exchange that rank 0 then waits in
+FAILED_TRY = textwrap.dedent("""
+    import sys
+    from spheral import parallel
+    from spheral.errors import DomainError
+    from spheral.integrators import _hooks
+    from spheral.integrators.base import Integrator
+    from spheral.scenes import load
+    from spheral.state import State
+
+    inside = sys.argv[1] == "inside"
+    _hooks.FAILURE_WAIT_SECONDS = 3.0
+    calls = [0]
+
+    def planted(real):
+        def fn(self, *args, **kwargs):
+            calls[0] += 1
+            if parallel.rank == 1 and calls[0] == 3:
+                raise DomainError("planted on rank 1")
+            return real(self, *args, **kwargs)
+        return fn
+
+    if inside:
+        State.update = planted(State.update)
+    else:
+        Integrator._check_domain = planted(Integrator._check_domain)
+    p = load("sod", n=50).build()
+    parallel.distribute(p.db)
+    for _ in range(5):
+        p.integrator.step(p.goal_time)
+    s = p.integrator.stats
+    lines = parallel.comm.gather(f"RESULT {s['rejected_steps']} {p.integrator.current_cycle} "
+                                 f"{p.integrator.current_time!r}", root=0)
+    if parallel.rank == 0:
+        print("\\n".join(lines), flush=True)
+""")
+
+
+def test_a_try_failed_on_one_rank_is_retried_on_every_rank():
+    lines = [ln for ln in stdout(launcher(2), False, FAILED_TRY, ["after"], timeout=120)
+             .splitlines() if ln.startswith("RESULT")]
+    assert len(lines) == 2 and lines[0] == lines[1]
+    _, rejected, cycle, _ = lines[0].split()
+    assert rejected == "1" and cycle == "5"
+
+
+def test_a_failure_the_other_ranks_cannot_hear_of_ends_the_job_with_its_error():
+    with pytest.raises(AssertionError, match="planted on rank 1.*ending the MPI job"):
+        stdout(launcher(2), False, FAILED_TRY, ["inside"], timeout=120)
