@@ -20,7 +20,7 @@ from . import parallel
 from .errors import ParallelError, ValidationError
 from .field_names import HydroFieldNames as HFN
 
-__all__ = ["distribute", "gathered", "morton_keys"]
+__all__ = ["assign", "distribute", "gathered", "morton_keys"]
 
 _BITS = {1: 62, 2: 31, 3: 21}
 
@@ -78,17 +78,26 @@ def _digest(nl):
     return h.hexdigest()
 
 
-def _whole(comm, nl):
+def _whole(comm, nl, extra):
     """Every internal row of the node list over the ranks, in global-id order, as
-    ``(ids, {field name: values})``: from this rank's copy when every rank holds the same
-    nodes, from rank 0 when only rank 0 has any, gathered from all ranks otherwise."""
+    ``(ids, {field name: values})`` (and the arrays of ``extra`` under ``(label,)``): from
+    this rank's copy when every rank holds the same nodes, from rank 0 when only rank 0
+    has any, gathered from all ranks otherwise."""
     fields = _fields_of(nl)
     names = sorted(fields)
     counts = comm.allgather(nl.n_internal)
-    if len(set(comm.allgather(tuple(names)))) != 1:
-        raise ParallelError(f"distribute: node list {nl.name!r} has different fields on "
-                            "different ranks")
+    labels = sorted(extra)
+    if len(set(comm.allgather((tuple(names), tuple(labels))))) != 1:
+        raise ParallelError(f"distribute: node list {nl.name!r} has different fields (or "
+                            "arrays to carry) on different ranks")
     local = {k: np.array(fields[k].values) for k in names}
+    for label in labels:
+        a = np.asarray(extra[label])
+        if a.shape[:1] != (nl.n_internal,):
+            raise ValidationError(f"distribute: array {label!r} to carry has {a.shape[:1]} "
+                                  f"rows, node list {nl.name!r} {nl.n_internal} nodes")
+        local[(label,)] = np.array(a)
+    names = names + [(label,) for label in labels]
     ids = np.array(nl.global_ids)
     if len(set(counts)) == 1 and len(set(comm.allgather(_digest(nl)))) == 1:
         return ids, local                                   # the same set-up on every rank
@@ -103,7 +112,7 @@ def _whole(comm, nl):
     return ids[order], {k: np.concatenate([p[1][k] for p in parts])[order] for k in names}
 
 
-def distribute(db, weights=None, comm=None):
+def distribute(db, weights=None, comm=None, carry=None):
     """Divide the nodes of ``db`` over the MPI ranks (every node owned by exactly one rank).
 
     Parameters
@@ -116,6 +125,10 @@ def distribute(db, weights=None, comm=None):
         order}``; the default counts every node as 1.
     comm : mpi4py communicator, optional
         Default :data:`spheral.parallel.comm`.
+    carry : dict, optional
+        Arrays over the internal nodes to move with them, ``{node list name: {label:
+        array}}`` (what an integrator keeps between steps in node order); each is replaced
+        by the array of the nodes this rank then owns.
 
     Returns
     -------
@@ -142,7 +155,8 @@ def distribute(db, weights=None, comm=None):
     lists = db.node_lists
     for nl in lists:
         nl.set_ghost_count(0)
-    whole = [_whole(comm, nl) for nl in lists]
+    carry = {} if carry is None else carry
+    whole = [_whole(comm, nl, carry.get(nl.name, {})) for nl in lists]
     xs = [w[1][HFN.position] for w in whole]
     pts = np.concatenate(xs) if xs else np.zeros((0, db.dim or 1))
     if pts.shape[0] == 0:
@@ -172,6 +186,9 @@ def distribute(db, weights=None, comm=None):
         for name, f in fields.items():
             f.values[...] = values[name][mine]
         nl._set_global_ids(ids[mine])
+        moved = carry.get(nl.name, {})
+        for label in moved:
+            moved[label] = values[(label,)][mine]
     db.connectivity_map = None
     db.connectivity_options = None
     boundary = domain_boundary(db)
@@ -180,6 +197,34 @@ def distribute(db, weights=None, comm=None):
         _set_domain_boundary(db, boundary)
     boundary.reset()
     return boundary
+
+
+def assign(db, ids, comm=None):
+    """Give each rank of a divided ``db`` exactly the nodes ``ids[node list name]`` (global
+    ids, in that order), wherever they are now: the division a restart file was written
+    with. Collective; every id must be owned by exactly one rank's list."""
+    from .boundaries.distributed import domain_boundary
+
+    comm = parallel.comm if comm is None else comm
+    for nl in db.node_lists:
+        nl.set_ghost_count(0)
+    for nl in db.node_lists:
+        have, values = _whole(comm, nl, {})
+        want = np.asarray(ids[nl.name], dtype=np.int64)
+        wanted = np.concatenate(comm.allgather(want))
+        at = np.minimum(np.searchsorted(have, want), max(have.size - 1, 0))
+        if (np.unique(wanted).size != wanted.size or wanted.size != have.size
+                or not np.array_equal(have[at], want)):
+            raise ValidationError(f"the division of node list {nl.name!r} to restore does "
+                                  "not give every node to exactly one rank")
+        fields = _fields_of(nl)
+        nl.resize(want.size)
+        for name, f in fields.items():
+            f.values[...] = values[name][at]
+        nl._set_global_ids(want)
+    db.connectivity_map = None
+    db.connectivity_options = None
+    domain_boundary(db).reset()
 
 
 @contextlib.contextmanager

@@ -232,11 +232,11 @@ def barrier():
         raise ParallelError(f"MPI barrier failed on rank {c.Get_rank()}: {exc}") from exc
 
 
-def distribute(db, weights=None, comm=None):
+def distribute(db, weights=None, comm=None, carry=None):
     """Divide the nodes of ``db`` over the MPI ranks along a Morton curve; see
     :func:`spheral._domains.distribute` (a no-op returning None with one rank)."""
     from ._domains import distribute as _distribute
-    return _distribute(db, weights=weights, comm=comm)
+    return _distribute(db, weights=weights, comm=comm, carry=carry)
 
 
 def gathered(db, comm=None):

@@ -99,6 +99,7 @@ TIME_CONTROLS = {
     "current_cycle": Integer(low=0),
     "dt_multiplier": Real(low=0.0, low_open=True),
     "check_contracts": Boolean(),
+    "redistribute_every": Integer(low=0),
 }
 
 

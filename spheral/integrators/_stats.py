@@ -12,6 +12,7 @@ COUNTERS = (
     "snapshots",                # owned State/StateDerivatives copies taken (copy_state)
     "neighbor_updates",         # rebuilds of the connectivity map
     "ghost_updates",            # ghost creations (set_ghost_nodes) and refreshes
+    "redistributions",          # divisions of the nodes between MPI ranks (redistribute_every)
     "domain_clamps",            # values an update left outside the EOS domain by round-off,
                                 # set to its edge (Integrator.domain_tolerance)
     "newton_iterations",        # BackwardEuler: Newton iterations of its nonlinear solves

@@ -28,6 +28,8 @@ import math
 import time
 import warnings
 
+from .. import parallel
+from ..boundaries.distributed import domain_boundary
 from ..database import DataBase
 from ..errors import DomainError, NonFiniteError, StepFailedError, ValidationError
 from ..physics.base import Physics, hook_writes_problems
@@ -131,6 +133,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         longer than the packages allow). Deliberate change from Spheral.
     update_boundary_frequency : int, optional
         Create ghost nodes (and rebuild connectivity) every this many cycles (default 1).
+    redistribute_every : int, optional
+        For a problem divided between MPI ranks (:func:`spheral.parallel.distribute`):
+        divide the nodes again as they lie every this many cycles, at the beginning of the
+        step (default 0: never). What the method keeps between steps in node order
+        (CheapSynchronousRK2's midpoint derivatives) moves with the nodes.
     rigorous_boundaries : bool, optional
         Recreate ghosts and rebuild connectivity at every ghost refresh, i.e. before every
         staged derivative evaluation, instead of once per step (Spheral's
@@ -234,6 +241,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
     cull_ghost_nodes = TimeControl()
     clamp_dt_min = TimeControl()
     dt_check_multiplier = TimeControl()
+    redistribute_every = TimeControl()
     last_dt = TimeControl()
     current_time = TimeControl()
     current_cycle = TimeControl()
@@ -249,7 +257,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
                  dt_check_frac=0.5, allow_dt_check=True, update_boundary_frequency=1,
                  rigorous_boundaries=False, cull_ghost_nodes=False, last_dt=math.inf,
                  current_time=0.0, current_cycle=0, check_contracts=True, clamp_dt_min=False,
-                 dt_check_multiplier=True):
+                 dt_check_multiplier=True, redistribute_every=0):
         if not isinstance(db, DataBase):
             raise ValidationError(
                 f"{type(self).__name__}: parameter 'db' must be a spheral.DataBase, got "
@@ -265,6 +273,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self.cull_ghost_nodes = cull_ghost_nodes
         self.clamp_dt_min = clamp_dt_min
         self.dt_check_multiplier = dt_check_multiplier
+        self.redistribute_every = redistribute_every
+        self._divided_at = None      # the cycle of the last redistribution
         self.last_dt = last_dt
         self.current_time = current_time
         self.current_cycle = current_cycle
@@ -487,6 +497,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         """Ghosts and connectivity as the cycle needs, the step's State and StateDerivatives
         with their ghosts refreshed, and the beginning-of-step snapshot."""
         ps = self.stats["phase_seconds"]
+        if (self._redistribute_every and self._current_cycle > 0
+                and self._current_cycle % self._redistribute_every == 0
+                and self._current_cycle != self._divided_at
+                and domain_boundary(self.db) is not None):
+            self._redistribute()
         self._gather_requirements()
         if self._rigorous_boundaries:
             pass  # apply_ghost_boundaries below recreates ghosts and connectivity
@@ -509,6 +524,36 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self.stats["snapshots"] += 1
         ps["snapshot"] += _perf() - t0
         return state, derivs
+
+    def _redistribute(self):
+        """Divide the nodes between the MPI ranks again as they now lie
+        (:func:`spheral.parallel.distribute`): what depends on the node order is dropped
+        (:meth:`forget_history`) and the ghosts are made anew."""
+        t0 = _perf()
+        carried = self._node_arrays()
+        parallel.distribute(self.db, carry=carried)
+        self._divided_at = self._current_cycle
+        if carried is None:
+            self.forget_history()
+        else:
+            self._set_node_arrays(carried)
+        self._force_ghost_reset = True
+        self.stats["redistributions"] += 1
+        self.stats["phase_seconds"]["boundaries"] += _perf() - t0
+
+    def forget_history(self):
+        """Drop what the method keeps between steps in node order (nothing here; the
+        methods that keep something, such as CheapSynchronousRK2's midpoint derivatives,
+        say what)."""
+
+    def _node_arrays(self):
+        """What the method keeps between steps over the internal nodes, ``{node list name:
+        {label: array}}``, for a redistribution to carry with the nodes (None: it keeps
+        something it cannot hand out, and :meth:`forget_history` drops it instead)."""
+        return {}
+
+    def _set_node_arrays(self, carried):
+        """Take back :meth:`_node_arrays` after a redistribution moved them."""
 
     def _tries(self, max_time, state, derivs, clock, conn0):
         """Up to MAX_TRIES tries of the concrete step, each from the beginning state with

@@ -4,6 +4,7 @@ import numpy as np
 
 from .._kernels._registry import load_internal, save_internal
 from ..field import Field
+from ..field_names import KEY_SEPARATOR
 from .base import Integrator
 
 __all__ = ["CheapSynchronousRK2"]
@@ -78,6 +79,21 @@ class CheapSynchronousRK2(Integrator):
         for key in numbers_left:
             derivs.enroll(key, saved[key])
         return True
+
+    def _node_arrays(self):
+        # the stored midpoint derivatives over each node list, moved with the nodes when a
+        # divided problem is divided again (numbers stay as they are)
+        out = {}
+        for key, v in (self._midpoint or {}).items():
+            if isinstance(v, np.ndarray):
+                out.setdefault(key.rpartition(KEY_SEPARATOR)[2], {})[key] = v
+        return out
+
+    def _set_node_arrays(self, carried):
+        if self._midpoint is None:
+            return
+        for arrays in carried.values():
+            self._midpoint.update(arrays)
 
     def restart_state(self):
         """The stored midpoint derivatives, for restart files (bit-for-bit continuation)."""

@@ -79,6 +79,7 @@ import os
 
 import numpy as np
 
+from ..boundaries.distributed import domain_boundary
 from ..errors import RestartError
 from ..field import Field, FieldList
 from ._tree import Node, atomic_write, decode_name, digest, encode_name, normalize, read_tree
@@ -315,6 +316,12 @@ def capture(integrator, metadata=None):
         for fname, field in nl.fields.items():
             g.data[encode_name(fname)] = normalize(np.array(field.values))
 
+    if domain_boundary(db) is not None:
+        # the global ids of this rank's nodes, to find them again on a restore
+        dg = root.group("domain")
+        for nl in db.node_lists:
+            dg.data[encode_name(nl.name)] = normalize(np.array(nl.global_ids))
+
     pk = root.group("packages")
     for i, (label, p) in enumerate(zip(labels, packages)):
         g = pk.group(encode_name(label))
@@ -475,6 +482,7 @@ class Restart:
             Naming the first difference found (nothing is assigned in that case), or the
             hook that failed while applying (the previous state is then put back).
         """
+        _match_division(self.tree, integrator.db, self.path)
         plan = _plan(self.tree, integrator, self.path)
         before = _plan(capture(integrator), integrator, "(running state)", rollback=True)
         failed = None
@@ -497,6 +505,35 @@ class Restart:
     def __repr__(self):
         return (f"Restart({self.path!r}, time={self.time!r}, cycle={self.cycle}, "
                 f"node_lists={self.node_lists})")
+
+
+def _match_division(tree, db, path):
+    """Give every rank of a divided problem the nodes its restart file holds: a run divided
+    again as its nodes moved (``redistribute_every``) wrote other nodes than the rebuilt
+    set-up's first division gives each rank. Collective: every rank calls it."""
+    from .. import parallel
+    from .._domains import assign
+
+    stored = tree.groups.get("domain")
+    if domain_boundary(db) is None:
+        if stored is not None:
+            raise RestartError(
+                f"restart file {path!r} holds one MPI rank's part of a divided problem; "
+                "divide the running problem first (spheral.parallel.distribute)")
+        return
+    if stored is None:
+        raise RestartError(f"restart file {path!r} was written by a problem not divided "
+                           "between the MPI ranks, the running one is divided")
+    ids = {}
+    for nl in db.node_lists:
+        data = stored.data.get(encode_name(nl.name))
+        if data is None:
+            raise RestartError(f"restart file {path!r} has no global ids for node list "
+                               f"{nl.name!r}")
+        ids[nl.name] = np.asarray(data, dtype=np.int64)
+    differs = any(not np.array_equal(ids[nl.name], nl.global_ids) for nl in db.node_lists)
+    if parallel.allreduce_max(int(differs)):
+        assign(db, ids)
 
 
 def read_restart(path):

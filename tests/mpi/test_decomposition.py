@@ -29,6 +29,8 @@ RUN = textwrap.dedent("""
     if parallel.size > 1:
         assert parallel.distribute(p.db) is not None
     integ = p.integrator
+    for k, v in json.loads(sys.argv[5]).items():      # integrator settings
+        setattr(integ, k, v)
     taken = 0
     while integ.current_time < p.goal_time * (1 - 1e-12) and taken != steps:
         integ.step(p.goal_time)
@@ -48,7 +50,8 @@ RUN = textwrap.dedent("""
                    "mass": totals["mass"], "energy": totals["total_energy"],
                    "momentum": list(map(float, totals["momentum"])), "errors": errors,
                    "owned": owned, "ids": {k: v.tolist() == list(range(v.size))
-                                           for k, v in ids.items()}},
+                                           for k, v in ids.items()},
+                   "redistributions": integ.stats["redistributions"]},
                   open(out + ".json", "w"))
 """)
 
@@ -59,10 +62,11 @@ CASES = {
 }
 
 
-def _run(tmp_path, case, ranks):
+def _run(tmp_path, case, ranks, settings=None):
     scene, steps, opts = CASES[case]
     out = tmp_path / f"{case}-{ranks or 1}"
-    stdout(launcher(ranks), ranks is None, RUN, [out, scene, steps, json.dumps(opts)])
+    stdout(launcher(ranks), ranks is None, RUN,
+           [out, scene, steps, json.dumps(opts), json.dumps(settings or {})])
     with open(str(out) + ".json") as f:
         return np.load(str(out) + ".npz"), json.load(f)
 
@@ -86,6 +90,17 @@ def test_distributed_run_gives_the_serial_result(tmp_path, case, ranks):
     assert np.allclose(d_info["momentum"], s_info["momentum"], rtol=1e-12, atol=1e-14)
     for k, v in s_info["errors"].items():
         assert d_info["errors"][k] == pytest.approx(v, rel=1e-8), k
+
+
+def test_redistribution_as_the_nodes_move_keeps_the_serial_result(tmp_path):
+    """The Noh quarter disc falls in on itself; dividing it again every 5 cycles moves
+    CheapSynchronousRK2's midpoint derivatives with the nodes (a fresh predictor would
+    change the result), so the run still gives the serial fields."""
+    serial, _ = _run(tmp_path, "noh-2d", None)
+    dist, info = _run(tmp_path, "noh-2d", 2, {"redistribute_every": 5})
+    assert info["redistributions"] == 7                   # cycles 5, 10, ..., 35
+    for k in serial.files:
+        assert np.abs(serial[k] - dist[k]).sum() <= 1e-10 * np.abs(serial[k]).sum(), k
 
 
 # a 2D lattice against a wall at y = 0 (the Morton split runs across it, between x < 1/2
@@ -273,3 +288,47 @@ def test_a_try_failed_on_one_rank_is_retried_on_every_rank():
 def test_a_failure_the_other_ranks_cannot_hear_of_ends_the_job_with_its_error():
     with pytest.raises(AssertionError, match="planted on rank 1.*ending the MPI job"):
         stdout(launcher(2), False, FAILED_TRY, ["inside"], timeout=120)
+
+
+# a Noh run divided by uneven weights writes a restart at cycle 10; a new run restores it
+# (each rank's file holds other nodes than the set-up's division by node count gives it)
+# and goes on to cycle 30, divided again every 4 cycles
+RESTART = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from spheral import Controller, parallel
+    from spheral.scenes import load
+
+    out, part = sys.argv[1], sys.argv[2]
+    p = load("noh", geometry="cylindrical", n=20).build()
+    if parallel.size > 1:
+        parallel.distribute(p.db)
+    if part == "first":
+        n = int(parallel.allreduce_sum(p.db.node_lists[0].n_internal))
+        parallel.distribute(p.db, weights={"gas": 1.0 + 3.0 * (np.arange(n) < n // 2)})
+        ctrl = Controller(p.integrator, restart_base=out + "/r", progress=False,
+                          print_stats=False)
+        ctrl.advance(p.goal_time, max_steps=10)
+        ctrl.write_restart()
+        sys.exit(0)
+    p.integrator.redistribute_every = 4
+    ctrl = Controller(p.integrator, progress=False, print_stats=False,
+                      restore=None if part == "serial" else out + "/r_cycle000010.h5")
+    ctrl.advance(p.goal_time, max_steps=30 if part == "serial" else 20)
+    with parallel.gathered(p.db):
+        nl = p.db.node_lists[0]
+        fields = {k: np.array(getattr(nl, k).values) for k in ("position", "velocity",
+                  "mass_density", "specific_thermal_energy", "H")}
+    if parallel.rank == 0:
+        np.savez(out + "/" + part + ".npz", cycle=p.integrator.current_cycle, **fields)
+""")
+
+
+def test_restart_gives_each_rank_the_nodes_of_its_file_whatever_the_division(tmp_path):
+    stdout(launcher(None), True, RESTART, [tmp_path, "serial"])
+    stdout(launcher(2), False, RESTART, [tmp_path, "first"])
+    stdout(launcher(2), False, RESTART, [tmp_path, "second"])
+    a, b = np.load(tmp_path / "serial.npz"), np.load(tmp_path / "second.npz")
+    assert int(a["cycle"]) == int(b["cycle"]) == 30
+    for k in ("position", "velocity", "mass_density", "specific_thermal_energy", "H"):
+        assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), k
