@@ -224,7 +224,10 @@ def test_spherical_blast_is_round_n20():
         strict=True, raises=AssertionError, reason="the defaults' density L1 rises from 0.178 at n = 20 to 0.239 at "
         "n = 30, all of it in the shell between 0.90 and 0.95 R (mean error 0.29 -> 0.45), "
         "where the exact density climbs from 1.8 to 4.3 and the front still leads by 5-6% "
-        "of R")),
+        "of R; that shell lies within 1-2 h of the shock at both n (the smeared front holds "
+        "258 of the 694 nodes inside 0.95 R at n = 20, 1183 of 2848 at n = 30). Inside "
+        "0.9 R the L1 falls, 0.114 -> 0.087 -> 0.079 at n = 20, 30, 40, and inside 0.95 R "
+        "it falls again at n = 40 (0.206)")),
     CONDUCTIVE], ids=["default", "conductive"])
 def test_spherical_errors_fall_with_resolution(options):
     """n = 20 against 30 (measured, CONDUCTIVE: density 0.241 -> 0.174, radial velocity
