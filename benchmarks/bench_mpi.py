@@ -5,7 +5,8 @@
 For each case the scene is built, divided with :func:`spheral.parallel.distribute` (more
 than one rank), stepped twice to warm up, then ``--steps`` steps are timed between
 barriers (the slowest rank's time). Printed: seconds per step on 1 and on K ranks, the
-speed-up and the parallel efficiency (speed-up / K), and each rank's owned nodes, halo
+speed-up and the parallel efficiency (speed-up / K), the same cores as K threads of one
+rank instead (the other split of the machine), and each rank's owned nodes, halo
 (the ghosts the DistributedBoundary receives) and the rows it sends: the figures a
 weak-scaling estimate needs. ``SPHERAL_NUM_THREADS=1`` in every rank, so that ranks times
 threads never exceed the cores.
@@ -62,9 +63,9 @@ INNER = textwrap.dedent("""
 """)
 
 
-def run(case, ranks, steps):
+def run(case, ranks, steps, threads=1):
     scene, opts = CASES[case]
-    env = dict(os.environ, SPHERAL_NUM_THREADS="1")
+    env = dict(os.environ, SPHERAL_NUM_THREADS=str(threads))
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = ([] if ranks == 1 else [str(MPIEXEC), "-n", str(ranks)]) + [
         sys.executable, "-c", INNER, scene, json.dumps(opts), str(steps)]
@@ -88,11 +89,14 @@ def main(argv=None):
     for case in args.cases.split(","):
         one = run(case, 1, args.steps)
         many = run(case, args.ranks, args.steps)
+        threaded = run(case, 1, args.steps, threads=args.ranks)
         speedup = one["wall_per_step"] / many["wall_per_step"]
         print(f"{case}: {one['ranks'][0]['owned']} nodes, {args.steps} steps; s/step "
               f"1 rank {one['wall_per_step']:.4f}, {args.ranks} ranks "
               f"{many['wall_per_step']:.4f}; speed-up {speedup:.2f}, efficiency "
-              f"{speedup / args.ranks:.0%}")
+              f"{speedup / args.ranks:.0%}; 1 rank x {args.ranks} threads "
+              f"{threaded['wall_per_step']:.4f} (speed-up "
+              f"{one['wall_per_step'] / threaded['wall_per_step']:.2f})")
         for r, info in enumerate(many["ranks"]):
             print(f"    rank {r}: owns {info['owned']}, halo {info['halo']} ghosts "
                   f"({info['halo'] / max(info['owned'], 1):.1%}), sends {info['sent']} rows "

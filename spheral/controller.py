@@ -382,6 +382,12 @@ class Controller:
                                  packages=self.packages, extra=extra, metadata=self.metadata,
                                  for_series=arrays)
         self.snapshot_files.append(written)
+        if series and domain_boundary(self.db) is not None:
+            # a divided problem: the series shows every rank's part, each from its file
+            parts = parallel.comm.gather((os.path.abspath(written), lists), root=0)
+            if parallel.rank == 0:
+                lists = [(f"{item[0]} (rank {r})",) + tuple(item[1:4]) + (own,)
+                         for r, (own, ls) in enumerate(parts) for item in ls]
         if series and parallel.rank == 0:
             self._write_series(os.path.abspath(written), lists)
         return written

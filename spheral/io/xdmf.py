@@ -118,8 +118,10 @@ def write_series(path, entries):
     path : str or os.PathLike
         The ``.xdmf`` file.
     entries : iterable of (snapshot path, time, cycle, lists)
-        One per snapshot, in time order; ``lists`` as returned by :func:`xdmf_arrays`.
-        Snapshot paths are written relative to the directory of ``path``.
+        One per snapshot, in time order; ``lists`` as returned by :func:`xdmf_arrays`,
+        whose items may carry a fifth element, the file of their own data (the part of
+        each MPI rank of a divided problem, in that rank's snapshot). Snapshot paths are
+        written relative to the directory of ``path``.
     """
     path = os.fspath(path)
     base = os.path.dirname(os.path.abspath(path))
@@ -128,11 +130,13 @@ def write_series(path, entries):
     series = ET.SubElement(domain, "Grid", Name="spheral", GridType="Collection",
                            CollectionType="Temporal")
     for snap, time, cycle, lists in entries:
-        rel = os.path.relpath(os.path.abspath(snap), base).replace(os.sep, "/")
         step = ET.SubElement(series, "Grid", Name=f"cycle {cycle}", GridType="Collection",
                              CollectionType="Spatial")
         ET.SubElement(step, "Time", Value=repr(float(time)))
-        for name, n, position, fields in lists:
+        for item in lists:
+            name, n, position, fields = item[:4]
+            own = item[4] if len(item) > 4 else snap
+            rel = os.path.relpath(os.path.abspath(own), base).replace(os.sep, "/")
             grid = ET.SubElement(step, "Grid", Name=name, GridType="Uniform")
             ET.SubElement(grid, "Topology", TopologyType="Polyvertex",
                           NumberOfElements=str(n), NodesPerElement="1")
@@ -162,7 +166,8 @@ def read_series(path):
         lists, snap = [], None
         for grid in step.iterfind("Grid"):
             n = int(grid.find("Topology").get("NumberOfElements"))
-            snap, position = grid.find("Geometry/DataItem").text.strip().rsplit(":", 1)
+            own, position = grid.find("Geometry/DataItem").text.strip().rsplit(":", 1)
+            snap = own if snap is None else snap
             fields = []
             for a in grid.iterfind("Attribute"):
                 item = a.find("DataItem")
@@ -170,7 +175,8 @@ def read_series(path):
                 shape = tuple(int(s) for s in item.get("Dimensions").split())
                 fields.append((a.get("Name"), a.get("AttributeType"), dataset, shape,
                                (item.get("NumberType"), int(item.get("Precision")))))
-            lists.append((grid.get("Name"), n, position, fields))
+            item = (grid.get("Name"), n, position, fields)
+            lists.append(item if own == snap else item + (os.path.join(base, own),))
         if snap is not None:
             entries.append((os.path.join(base, snap), time, cycle, lists))
     return entries

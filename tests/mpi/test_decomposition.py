@@ -7,6 +7,7 @@ The runs are short (two cores): a whole Sod tube, 40 steps of the 2D Noh quarter
 """
 
 import json
+import os
 import textwrap
 
 import numpy as np
@@ -221,12 +222,23 @@ def test_cli_run_restart_and_summary_on_two_ranks(tmp_path):
     serial, two, again = tmp_path / "serial", tmp_path / "two", tmp_path / "again"
     _cli([], "run", "sod", "--set", "n=50", "--out", serial, "--no-plot", "--no-progress")
     _cli(launcher(2), "run", "sod", "--set", "n=50", "--out", two, "--no-plot",
-         "--no-progress", "--restart-every", "20")
+         "--no-progress", "--restart-every", "20", "--snapshot-every", "10")
     files = sorted(p.name for p in (two / "restart").iterdir())
     assert "sod_cycle000020_rank0000.h5" in files and "sod_cycle000020_rank0001.h5" in files
     s = _summary(two)
     assert s["ranks"] == 2 and sum(s["nodes_per_rank"]) == s["n_nodes"] == 56
     assert min(s["nodes_per_rank"]) > 0
+    # the snapshots' series shows both ranks' parts, each read from its rank's file
+    from spheral.io.xdmf import read_series
+
+    series = read_series(two / "snapshots" / "sod.xdmf")
+    assert len(series) >= 3
+    for snap, _, cycle, lists in series:
+        assert [item[0] for item in lists] == ["gas (rank 0)", "gas (rank 1)"]
+        assert sum(item[1] for item in lists) == 56
+        assert snap.endswith(f"sod_cycle{cycle:06d}_rank0000.h5")
+        assert lists[1][4].endswith(f"sod_cycle{cycle:06d}_rank0001.h5")
+        assert all(os.path.exists(p) for p in (snap, lists[1][4]))
     _cli(launcher(2), "restart", two / "restart" / "sod_cycle000020.h5", "--out", again,
          "--no-plot", "--no-progress")
     a, b = _summary(serial), _summary(again)
