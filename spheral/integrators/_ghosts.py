@@ -23,6 +23,7 @@ import time
 from ..boundaries._plan import refresh_fields
 from ..boundaries.base import Boundary
 from ..boundaries.distributed import domain_boundary
+from ..errors import PhysicsError
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
 from ._hooks import eos_floor
@@ -89,6 +90,12 @@ class GhostsAndConnectivity:
             # a distributed DataBase: every package pairs with the other ranks' nodes
             # through the domain boundary, last, after the physical boundaries
             for p in self._packages:
+                if not getattr(p, "local_physics", False):
+                    raise PhysicsError(
+                        f"package {p.label()!r} does not declare local_physics = True: it "
+                        "may read nodes beyond kernel reach, which another MPI rank owns on "
+                        "this divided problem (spheral.parallel.distribute); run it on an "
+                        "undivided problem, or declare the flag if its work is local")
                 if not any(b is domain for b in p.boundaries):
                     p.append_boundary(domain)
         self._boundaries = tuple(self.unique_boundary_conditions())

@@ -55,6 +55,13 @@ class Physics:
         fields, the second snapshot copies only the declared fields. A package that
         declares too little makes that restore point wrong, so declare every field the
         hooks write, ghost rows included.
+    local_physics : bool
+        True when what the package computes for a node depends only on the node itself and
+        on nodes within kernel reach (which reach it as ghosts): it then runs on a problem
+        divided between MPI ranks (:func:`spheral.parallel.distribute`). False (the
+        default) for a package that may read every node (a direct sum of self-gravity):
+        the integrators refuse to step such a package on a divided problem, which would
+        give it only this rank's nodes.
 
     Notes
     -----
@@ -72,6 +79,7 @@ class Physics:
     requires_reinitialize_ghosts = False
     requires_post_update_ghosts = False
     hook_writes = None
+    local_physics = False
 
     def __init__(self):
         self._boundaries = []

@@ -96,6 +96,8 @@ class HeatConduction(Physics):
     >>> integ = sph.integrators.BackwardEuler(db, [cond])                           # doctest: +SKIP
     """
 
+    # pairs within kernel reach: runs on a divided problem
+    local_physics = True
     requires_connectivity = True
 
     def __init__(self, db, kernel, conductivity=1.0, exponent=0.0, temperature_scale=1.0,

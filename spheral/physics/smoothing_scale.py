@@ -390,6 +390,8 @@ class SmoothingScale(Physics):
     the connectivity pairs by this package itself, as Spheral's SPHSmoothingScale does.
     """
 
+    # moments over the pairs within kernel reach: runs on a divided problem
+    local_physics = True
     requires_connectivity = True
 
     def __init__(self, kernel, method="ideal", relaxation=1.0):

@@ -60,6 +60,8 @@ class ArtificialViscosity(Physics):
     from the initial state at start-up (:meth:`initialize_gradient`).
     """
 
+    # pairs within kernel reach: runs on a divided problem
+    local_physics = True
     limiter = False
 
     def __init__(self, Cl=1.0, Cq=1.0, linear_in_expansion=False, quadratic_in_expansion=False,

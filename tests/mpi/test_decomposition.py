@@ -344,3 +344,31 @@ def test_restart_gives_each_rank_the_nodes_of_its_file_whatever_the_division(tmp
     assert int(a["cycle"]) == int(b["cycle"]) == 30
     for k in ("position", "velocity", "mass_density", "specific_thermal_energy", "H"):
         assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), k
+
+
+# a package that does not declare its work local (here SPH with the flag taken away) is
+# refused on a divided problem, by name, before the first step runs
+NOT_LOCAL = textwrap.dedent("""
+    import spheral as sph
+    from spheral import parallel
+    from spheral.physics.hydro import SPH
+    from spheral.scenes import load
+
+    SPH.local_physics = False
+    p = load("sod", n=50).build()
+    parallel.distribute(p.db)
+    try:
+        p.integrator.step(p.goal_time)
+        result = "stepped"
+    except sph.StepFailedError as exc:
+        result = "refused" if "local_physics" in str(exc) and "'SPH'" in str(exc) else str(exc)
+    lines = parallel.comm.gather(f"RESULT {result} {p.integrator.current_cycle}", root=0)
+    if parallel.rank == 0:
+        print("\\n".join(lines), flush=True)
+""")
+
+
+def test_a_package_that_may_read_every_node_is_refused_on_a_divided_problem():
+    lines = [ln for ln in stdout(launcher(2), False, NOT_LOCAL).splitlines()
+             if ln.startswith("RESULT")]
+    assert lines == ["RESULT refused 0", "RESULT refused 0"]

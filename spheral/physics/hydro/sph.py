@@ -167,6 +167,8 @@ class SPH(Physics):
     ['MonaghanGingoldViscosity', 'SmoothingScale(ideal)']
     """
 
+    # pairs within kernel reach only: runs on a problem divided between MPI ranks
+    local_physics = True
     requires_connectivity = True
 
     def __init__(self, db, kernel, Q=None, cfl=0.25, compatible_energy=True, gradh=True,

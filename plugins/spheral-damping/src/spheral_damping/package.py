@@ -49,6 +49,8 @@ class VelocityDamping(Physics):
     >>> settle = VelocityDamping(tau=0.05)
     """
 
+    # each node on its own: runs on a problem divided between MPI ranks
+    local_physics = True
     hook_writes = ()   # pre_step_initialize only checks the policy; it writes no field
 
     def __init__(self, tau, node_lists=None):

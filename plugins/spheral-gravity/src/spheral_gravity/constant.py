@@ -45,6 +45,10 @@ class ConstantGravity(Physics):
     >>> gravity = ConstantGravity(g=(0.0, -9.81))
     """
 
+    # each node on its own (the dt vote is the minimum over the ranks): runs on a problem
+    # divided between MPI ranks
+    local_physics = True
+
     def __init__(self, g, node_lists=None, dt_factor=0.05):
         super().__init__()
         g = np.array(g, dtype=np.float64).reshape(-1)

@@ -128,6 +128,9 @@ class SelfGravity(Physics):
     >>> gravity = SelfGravity(G=1.0, softening=0.01)
     """
 
+    # the direct sum reads every node: not on a problem divided between MPI ranks
+    local_physics = False
+
     def __init__(self, G, softening, node_lists=None, dt_factor=0.05):
         super().__init__()
         for name, value in (("G", G), ("softening", softening), ("dt_factor", dt_factor)):
