@@ -31,6 +31,7 @@ MPIEXEC = Path(sys.executable).parent / "mpiexec"
 CASES = {
     "noh2d": ("noh", {"geometry": "cylindrical", "n": 200}),
     "sedov3d": ("sedov", {"geometry": "spherical", "n": 58}),
+    "tiny": ("noh", {"geometry": "cylindrical", "n": 12}),   # the test suite's check
 }
 
 INNER = textwrap.dedent("""

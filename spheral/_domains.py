@@ -186,15 +186,14 @@ def distribute(db, weights=None, comm=None, carry=None):
         for name, f in fields.items():
             f.values[...] = values[name][mine]
         nl._set_global_ids(ids[mine])
+        nl.divided = True
         moved = carry.get(nl.name, {})
         for label in moved:
             moved[label] = values[(label,)][mine]
     db.connectivity_map = None
     db.connectivity_options = None
-    boundary = domain_boundary(db)
-    if boundary is None:
-        boundary = DistributedBoundary(comm)
-        _set_domain_boundary(db, boundary)
+    boundary = domain_boundary(db) or DistributedBoundary(comm)
+    _set_domain_boundary(db, boundary)          # a new division epoch
     boundary.reset()
     return boundary
 
@@ -203,7 +202,7 @@ def assign(db, ids, comm=None):
     """Give each rank of a divided ``db`` exactly the nodes ``ids[node list name]`` (global
     ids, in that order), wherever they are now: the division a restart file was written
     with. Collective; every id must be owned by exactly one rank's list."""
-    from .boundaries.distributed import domain_boundary
+    from .boundaries.distributed import _set_domain_boundary, domain_boundary
 
     comm = parallel.comm if comm is None else comm
     for nl in db.node_lists:
@@ -222,9 +221,12 @@ def assign(db, ids, comm=None):
         for name, f in fields.items():
             f.values[...] = values[name][at]
         nl._set_global_ids(want)
+        nl.divided = True
     db.connectivity_map = None
     db.connectivity_options = None
-    domain_boundary(db).reset()
+    boundary = domain_boundary(db)
+    _set_domain_boundary(db, boundary)          # a new division epoch
+    boundary.reset()
 
 
 @contextlib.contextmanager

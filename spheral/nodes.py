@@ -64,6 +64,10 @@ class NodeList:
         self._attached = {}
         self._fields = {}
         self._global_ids = None
+        #: True once :func:`spheral.parallel.distribute` divided this list between the MPI
+        #: ranks: another rank may then need this rank's rows in a ghost refresh even when
+        #: this rank holds no ghost of the list, so refreshes do not skip it
+        self.divided = False
         self.kernel_extent = _positive("kernel_extent", kernel_extent, owner)
         self.n_per_h = _positive("n_per_h", n_per_h, owner)
         self.h_min = _positive("h_min", h_min, owner)

@@ -19,6 +19,7 @@ TINY = {
     "bench_culling": ["--geometry", "planar", "--n", "20", "--time", "0.05", "--repeat", "1"],
     "bench_implicit": ["--nodes", "20", "--time", "0.005", "--repeat", "1", "--scene-n", "40"],
     "bench_integrators": ["--nodes", "20", "--steps", "20", "--repeat", "1"],
+    "bench_mpi": ["--steps", "1", "--cases", "tiny"],
     "bench_neighbors": ["--dims", "1", "--repeat", "1", "--h-ratios"],
     "bench_noh": ["--n", "6", "--time", "0.05"],
     "bench_pieces": ["--n", "10", "--steps", "1", "--repeat", "1"],

@@ -37,6 +37,23 @@ __all__ = ["Boundary", "cull_ghost_nodes", "support_radius", "GHOST_EPOCH"]
 GHOST_EPOCH = [0]
 
 
+def domain_boundary(db):
+    """The DataBase's :class:`~spheral.boundaries.DistributedBoundary` when
+    :func:`spheral.parallel.distribute` has divided it over more than one rank, else None."""
+    return db.__dict__.get("_domain_boundary")
+
+
+def _set_domain_boundary(db, boundary):
+    db.__dict__["_domain_boundary"] = boundary
+    db.__dict__["_division_epoch"] = division_epoch(db) + 1
+
+
+def division_epoch(db):
+    """Counts the divisions of ``db`` between MPI ranks (0 before the first): data kept in
+    node order from another epoch belongs to other nodes."""
+    return db.__dict__.get("_division_epoch", 0)
+
+
 def support_radius(H, kernel_extent):
     """Radius of the sphere containing every point a node's kernel reaches.
 
@@ -300,6 +317,8 @@ class Boundary:
             Multiplies every kernel extent when choosing control nodes (2 when overlap
             connectivity is wanted, as Spheral's integrator does).
         """
+        # a divided problem: every rank makes its ghosts in the band of the whole problem
+        self._divided = domain_boundary(db) is not None
         for nl in db.node_lists:
             self._check_dim(nl)
             s = self._entry(nl, create=True)
@@ -558,6 +577,19 @@ class Boundary:
         s.extra = {key: a[k] for key, a in s.extra.items()}
 
     # -- subclass hooks -------------------------------------------------------------------
+    def _band(self, R, touching):
+        """Width of the band of control nodes: the largest support radius ``R`` of the
+        nodes that touch the boundary (``touching``), 0.0 when none does; on a problem
+        divided between MPI ranks the largest over every rank (a collective call, made by
+        every rank for every node list), so that the ghosts are those of the whole
+        problem."""
+        local = float(R[touching].max()) if touching.any() else 0.0
+        if getattr(self, "_divided", False):
+            from .. import parallel
+
+            local = float(parallel.allreduce_max(local))
+        return local
+
     def _select(self, nl, extent_factor):  # pragma: no cover - abstract
         raise NotImplementedError
 

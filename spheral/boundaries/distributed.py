@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import parallel
 from ..errors import ParallelError
-from .base import GHOST_EPOCH, support_radius
+from .base import GHOST_EPOCH, _set_domain_boundary, domain_boundary, support_radius
 
 __all__ = ["DistributedBoundary", "domain_boundary"]
 
@@ -303,12 +303,4 @@ def _waitall(reqs):
     MPI.Request.Waitall(reqs)
 
 
-def domain_boundary(db):
-    """The DataBase's :class:`DistributedBoundary` when :func:`spheral.parallel.distribute`
-    has divided it over more than one rank, else None."""
-    return db.__dict__.get("_domain_boundary")
-
-
-def _set_domain_boundary(db, boundary):
-    db.__dict__["_domain_boundary"] = boundary
 

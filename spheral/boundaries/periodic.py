@@ -72,15 +72,12 @@ class PeriodicBoundary(Boundary):
 
     def _select(self, nl, extent_factor):
         x = nl.position.all_values
-        if x.shape[0] == 0:
-            return np.empty(0, dtype=np.int64), {"sign": np.empty(0)}
         d1 = self.plane1.signed_distance(x)
         d2 = self.plane2.signed_distance(x)
         R = support_radius(nl.H.all_values, nl.kernel_extent * extent_factor)
-        touching = (np.abs(d1) < R) | (np.abs(d2) < R)
-        if not touching.any():
+        rmax = self._band(R, (np.abs(d1) < R) | (np.abs(d2) < R))
+        if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {"sign": np.empty(0)}
-        rmax = float(R[touching].max())
         if not rmax < self.period:
             raise BoundaryError(
                 f"PeriodicBoundary: node list {nl.name!r} has kernel support {rmax} reaching "

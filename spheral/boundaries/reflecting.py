@@ -65,14 +65,11 @@ class ReflectingBoundary(Boundary):
 
     def _select(self, nl, extent_factor):
         x = nl.position.all_values
-        if x.shape[0] == 0:
-            return np.empty(0, dtype=np.int64), {}
         d = self.plane.signed_distance(x)
         R = support_radius(nl.H.all_values, nl.kernel_extent * extent_factor)
-        touching = np.abs(d) < R
-        if not touching.any():
+        rmax = self._band(R, np.abs(d) < R)
+        if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {}
-        rmax = R[touching].max()
         if not np.isfinite(rmax):
             raise BoundaryError(
                 f"ReflectingBoundary: node list {nl.name!r} has a node with singular H near the "

@@ -580,6 +580,10 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             stats["rejected_steps"] += 1
             self._restore(state, clock, conn0, multiplier=False)
             self._after_rejection(attempt)
+            if domain_boundary(self.db) is not None:
+                # every rank of a divided problem recreates its ghosts, or none does
+                self._force_ghost_reset = bool(parallel.allreduce_max(
+                    int(self._force_ghost_reset)))
             if self._force_ghost_reset:
                 self.set_ghost_nodes()
                 self.apply_ghost_boundaries(state, derivs)

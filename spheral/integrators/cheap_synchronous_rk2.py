@@ -3,6 +3,8 @@
 import numpy as np
 
 from .._kernels._registry import load_internal, save_internal
+from .. import parallel
+from ..boundaries.base import division_epoch, domain_boundary
 from ..field import Field
 from ..field_names import KEY_SEPARATOR
 from .base import Integrator
@@ -55,6 +57,7 @@ class CheapSynchronousRK2(Integrator):
         super().__init__(db, packages, **time_controls)
         self._midpoint = None        # {key: owned value} of the last accepted step
         self._midpoint_cycle = None  # current_cycle after that step
+        self._midpoint_epoch = 0     # the DataBase's division epoch then
 
     # -- history ---------------------------------------------------------------------------
     def forget_history(self):
@@ -67,14 +70,21 @@ class CheapSynchronousRK2(Integrator):
         # arrays of the previous step in place (one compiled pass)
         self._midpoint = save_internal(derivs, self._midpoint or {}, Field)
         self._midpoint_cycle = self.current_cycle
+        self._midpoint_epoch = division_epoch(self.db)
 
     def _recall(self, derivs):
         """Load the stored midpoint derivatives into ``derivs``; False if they do not fit."""
         saved = self._midpoint
-        if saved is None or self._midpoint_cycle != self.current_cycle:
-            return False
-        numbers_left = load_internal(derivs, saved, Field)
-        if numbers_left is None:
+        fits = (saved is not None and self._midpoint_cycle == self.current_cycle
+                and self._midpoint_epoch == division_epoch(self.db))
+        numbers_left = load_internal(derivs, saved, Field) if fits else None
+        ok = numbers_left is not None
+        if domain_boundary(self.db) is not None:
+            # the ranks of a divided problem all recall, or none does: a rank alone
+            # evaluating fresh derivatives would make exchanges the others do not (what a
+            # rank loaded is then overwritten by that evaluation)
+            ok = bool(parallel.allreduce_min(int(ok)))
+        if not ok:
             return False
         for key in numbers_left:
             derivs.enroll(key, saved[key])
@@ -94,6 +104,7 @@ class CheapSynchronousRK2(Integrator):
             return
         for arrays in carried.values():
             self._midpoint.update(arrays)
+        self._midpoint_epoch = division_epoch(self.db)      # they moved with the nodes
 
     def restart_state(self):
         """The stored midpoint derivatives, for restart files (bit-for-bit continuation)."""
@@ -111,6 +122,9 @@ class CheapSynchronousRK2(Integrator):
         self._midpoint = {k: (np.array(v, dtype=np.float64) if np.ndim(v) else float(v))
                           for k, v in values["midpoint"].items()}
         self._midpoint_cycle = int(values["midpoint_cycle"])
+        # the restore gave this rank the nodes of its file (a divided problem): they are
+        # the nodes the stored derivatives belong to
+        self._midpoint_epoch = division_epoch(self.db)
 
     # -- the step ---------------------------------------------------------------------------
     def _step(self, max_time, state, derivs):

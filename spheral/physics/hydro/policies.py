@@ -412,7 +412,8 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         vel = [state[HFN.velocity + KEY_SEPARATOR + n] for n in names]
         monotone = self.weighting == "monotone"
         predicted = self.weighting == "predicted"
-        if self._refresh_ghosts is not None and any(f.node_list.n_ghost for f in vel):
+        if self._refresh_ghosts is not None and any(f.node_list.n_ghost or f.node_list.divided
+                                                    for f in vel):
             # ghost velocities (and energies, which the monotone split reads) must image the
             # current internal ones (integrators may apply several updates in a row without
             # a ghost refresh, e.g. RK4's final sum)
@@ -476,7 +477,8 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             # refresh below (when the package gives one) makes images of their sources
             np.add(f.all_values, multiplier * r.all_values, out=p.all_values)
             out.append(p)
-        if self._refresh_ghosts is not None and any(f.node_list.n_ghost for f in out):
+        if self._refresh_ghosts is not None and any(f.node_list.n_ghost or f.node_list.divided
+                                                    for f in out):
             self._refresh_ghosts(out)
         return out
 

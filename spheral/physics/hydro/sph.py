@@ -700,7 +700,7 @@ class SPH(Physics):
             return
         fields = []
         for nl in db.fluid_node_lists:
-            if nl.n_ghost:
+            if nl.n_ghost or nl.divided:
                 fields.append(self._fields[(HFN.hydro_acceleration, nl.name)])
                 fields.append(self._fields[(HFN.delta_specific_thermal_energy, nl.name)])
         if fields:
