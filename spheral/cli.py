@@ -369,9 +369,13 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
                 "plot": plot, "restart_every": restart_every or 0,
                 "snapshot_every": snapshot_every or 0, "argv": list(argv)}
     integ = problem.integrator
+    n_nodes = (integ.db.n_internal if parallel.size == 1 else
+               int(parallel.allreduce_sum(integ.db.n_internal)) // (
+                   1 if integ.db.node_lists and integ.db.node_lists[0].divided
+                   else parallel.size))
     _say(args, f"spheral {_version()}: scene {scene.name!r} "
                f"{_fmt_params(scene.params, choices)}, "
-               f"{integ.db.n_internal} nodes, {type(integ).__name__}, goal t={goal:g}"
+               f"{n_nodes} nodes, {type(integ).__name__}, goal t={goal:g}"
                + (f", restarting from {restart_file}" if restart_file else ""))
     ctrl = Controller(integ, restart_step=restart_every or None,
                       restart_base=os.path.join(out, "restart", name),
@@ -387,7 +391,10 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
         with stops:
             ctrl.advance(goal, max_steps=args.max_steps)
     except Exception as exc:
-        status, error = "failed", exc
+        error = exc
+    error = _failure_anywhere(problem.db, error)
+    if error is not None:
+        status = "failed"
         files = write_failed_state(ctrl, out)
         # and what the run wrote before it failed
         files["restarts"] = [f for f in ctrl.restart_files if f != files.get("failed_state")]
@@ -408,7 +415,10 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
         try:
             files = _write_outputs(ctrl, problem, scene, out, plot)
         except Exception as exc:  # outputs failing is a failure of the run
-            status, error = "failed", exc
+            error = exc
+        error = _failure_anywhere(problem.db, error)
+        if error is not None:
+            status = "failed"
     summary = build_summary(ctrl, problem, scene, status=status, error=error, files=files,
                             goal_time=goal)
     if _is_root():
@@ -424,6 +434,25 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
         return EXIT_FAILURE
     _print_result(args, summary, out)
     return EXIT_OK
+
+
+def _failure_anywhere(db, error):
+    """``error``, or on a problem divided between MPI ranks the failure of another rank
+    (every rank calls this at the same points: the summary's collective steps must then
+    be taken by every rank or by none)."""
+    from .boundaries.distributed import domain_boundary
+    from .errors import SpheralError
+
+    if domain_boundary(db) is None:
+        return error
+    from . import parallel
+
+    said = parallel.comm.allgather(None if error is None else _one_line(error))
+    if error is None:
+        for rank, what in enumerate(said):
+            if what is not None:
+                return SpheralError(f"MPI rank {rank} failed: {what}")
+    return error
 
 
 def _have_matplotlib():

@@ -243,11 +243,14 @@ def _occupied_cells(comm, lists, rows):
     keys = np.floor((x - origin) / width).astype(np.int64)
     lo = keys.min(axis=0)
     dims = keys.max(axis=0) - lo + 1
-    flat = np.ravel_multi_index(tuple((keys - lo).T), tuple(dims))
-    cells, inverse = np.unique(flat, return_inverse=True)
-    reach = np.zeros(cells.size)
-    np.maximum.at(reach, inverse, radii)
-    cells = np.stack(np.unravel_index(cells, tuple(dims)), axis=1) + lo
+    if np.prod(dims.astype(np.float64)) < 2.0 ** 62:
+        flat = np.ravel_multi_index(tuple((keys - lo).T), tuple(dims))
+        cells, inverse = np.unique(flat, return_inverse=True)
+        cells = np.stack(np.unravel_index(cells, tuple(dims)), axis=1) + lo
+    else:                           # a span too wide for one flat index: rows of keys
+        cells, inverse = np.unique(keys, axis=0, return_inverse=True)
+    reach = np.zeros(cells.shape[0])
+    np.maximum.at(reach, inverse.reshape(-1), radii)
     return (cells, reach), (origin, width)
 
 
@@ -284,9 +287,13 @@ def _within_reach(x, R, theirs, grid):
     send = far.copy()
     rows = inside.nonzero()[0]
     send[rows] |= reached[tuple(at[rows].T)].astype(bool)
+    near, grown = occupied, 0
     for m in np.unique(m_row[rows]):
+        # the occupancy grown by m cells, from the last growth (they add up)
+        if m > grown:
+            near = maximum_filter(near, size=2 * int(m - grown) + 1, mode="constant")
+            grown = int(m)
         pick = rows[m_row[rows] == m]
-        near = maximum_filter(occupied, size=2 * int(m) + 1, mode="constant")
         send[pick] |= near[tuple(at[pick].T)].astype(bool)
     return send.nonzero()[0].astype(np.int64)
 

@@ -78,6 +78,20 @@ class DtSelection:
             and ``dt_max`` infinite).
         """
         t0 = _perf()
+        failure = None
+        try:
+            dt, label, reason = self._local_dt(dt_min, dt_max, state, derivs)
+        except Exception as exc:
+            if parallel.size == 1:
+                raise
+            failure, dt, label, reason = exc, math.inf, "", ""
+        if parallel.size > 1:
+            dt, label, reason = self._global_dt(dt, label, reason, failure)
+        self._dt_choice = (dt, label, reason)
+        self.stats["phase_seconds"]["dt"] += _perf() - t0
+        return dt
+
+    def _local_dt(self, dt_min, dt_max, state, derivs):
         t = self._current_time
         dt, limiter, reason = dt_max, "integrator", "dt_max"
         votes = self._last_votes = []
@@ -87,9 +101,26 @@ class DtSelection:
             if 0.0 < vote < dt:
                 dt, limiter, reason = vote, p, why
         self._where = None
-        dt, limiter, reason = self._bound_dt(dt, limiter, reason, dt_min, dt_max)
-        self.stats["phase_seconds"]["dt"] += _perf() - t0
-        return dt
+        return self._bound_dt(dt, limiter, reason, dt_min, dt_max)
+
+    def _global_dt(self, dt, label, reason, failure):
+        # the minimum over the ranks, with the limiting rank's limiter and reason (the
+        # first such rank where several vote the same dt); a rank whose selection failed
+        # fails it on every rank (the others would wait for it in the next exchange)
+        votes = parallel.comm.allgather(
+            (dt, label, reason, None if failure is None else
+             f"{type(failure).__name__}: {failure}"))
+        failed = [r for r, v in enumerate(votes) if v[3] is not None]
+        if failed:
+            if failure is not None:
+                raise failure
+            raise TimeStepError(f"{self.name}: the dt selection failed on MPI rank "
+                                f"{failed[0]}: {votes[failed[0]][3]}")
+        rank = min(range(len(votes)), key=lambda r: (votes[r][0], r))
+        dt, label, reason = votes[rank][:3]
+        if rank != parallel.rank:
+            label = f"{label} on MPI rank {rank}"
+        return dt, label, reason
 
     def _bound_dt(self, dt, limiter, reason, dt_min, dt_max):
         dt *= self._dt_multiplier
@@ -113,15 +144,6 @@ class DtSelection:
                 f"{self.name}: no finite positive dt (got {dt!r}): no package voted a positive "
                 "dt and dt_max is infinite; set dt_max or give a package a dt vote")
         label = limiter if isinstance(limiter, str) else limiter.label()
-        if parallel.size > 1:
-            # the global minimum, with the limiting rank's limiter and reason (the first
-            # such rank where several vote the same dt)
-            votes = parallel.comm.allgather((dt, label, reason))
-            rank = min(range(len(votes)), key=lambda r: (votes[r][0], r))
-            dt, label, reason = votes[rank]
-            if rank != parallel.rank:
-                label = f"{label} on MPI rank {rank}"
-        self._dt_choice = (dt, label, reason)
         return dt, label, reason
 
     def select_step_dt(self, max_time, state, derivs):

@@ -22,7 +22,7 @@ import time
 
 from ..boundaries._plan import refresh_fields
 from ..boundaries.base import Boundary
-from ..boundaries.distributed import domain_boundary
+from ..boundaries.distributed import DistributedBoundary, domain_boundary
 from ..errors import PhysicsError
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
@@ -38,6 +38,8 @@ def _positions_its_ghosts(b):
     ``b.update_ghost_nodes`` would put them (the base class's: it ends with the same update
     of every node set), so the protocol's update right after creation can be skipped."""
     cls = type(b)
+    if cls is DistributedBoundary:
+        return True           # its set_ghost_nodes ends with the exchange of positions and H
     return (isinstance(b, Boundary)
             and cls.set_ghost_nodes is Boundary.set_ghost_nodes
             and cls.update_ghost_nodes is Boundary.update_ghost_nodes

@@ -15,7 +15,7 @@ import numpy as np
 from .. import parallel
 from .._kernels import _policy_ops as _ops
 from ..boundaries.distributed import domain_boundary
-from ..errors import DomainError, NonFiniteError
+from ..errors import DomainError, NonFiniteError, PhysicsError
 from ..field import Field
 from ..field_names import KEY_SEPARATOR
 from ..field_names import HydroFieldNames as HFN
@@ -160,12 +160,13 @@ class PackageHooks:
             state.update(derivs, multiplier, t, dt, dependent_only=dependent_only)
             if self.domain_tolerance is not None or self._eos_floors:
                 self._check_domain(state)
-        except (DomainError, NonFiniteError) as exc:
+        except Exception as exc:
             failure = exc
-        code = _agree(0 if failure is None else 1 if isinstance(failure, DomainError) else 2,
-                      failure)
+        code = _agree(0 if failure is None else 1 if isinstance(failure, DomainError) else
+                      2 if isinstance(failure, NonFiniteError) else 3, failure)
         if failure is None and code:
-            cls = DomainError if code == 1 else NonFiniteError
+            # a failed try (retried) for a value out of range, else a failed step
+            cls = {1: DomainError, 2: NonFiniteError}.get(code, PhysicsError)
             failure = cls(f"the update of another MPI rank failed ({cls.__name__})")
         if failure is not None:
             raise failure

@@ -71,7 +71,7 @@ def check_initial_state(db, boundaries=()):
                 _refuse(name, nl, "is not finite", bad)
         if not isinstance(nl, FluidNodeList):
             continue
-        if ni < 2:
+        if ni < 2 and not nl.divided:       # a rank's part of a divided list pairs by ghosts
             warnings.warn(SpheralWarning(
                 f"fluid node list {nl.name!r} has {ni} node(s): SPH needs neighbours, so its "
                 "hydrodynamics does nothing"), stacklevel=3)

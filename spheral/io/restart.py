@@ -521,16 +521,24 @@ def _match_division(tree, db, path):
                 f"restart file {path!r} holds one MPI rank's part of a divided problem; "
                 "divide the running problem first (spheral.parallel.distribute)")
         return
+    problem, ids = None, {}
     if stored is None:
-        raise RestartError(f"restart file {path!r} was written by a problem not divided "
-                           "between the MPI ranks, the running one is divided")
-    ids = {}
-    for nl in db.node_lists:
-        data = stored.data.get(encode_name(nl.name))
-        if data is None:
-            raise RestartError(f"restart file {path!r} has no global ids for node list "
-                               f"{nl.name!r}")
-        ids[nl.name] = np.asarray(data, dtype=np.int64)
+        problem = (f"restart file {path!r} was written by a problem not divided between "
+                   "the MPI ranks, the running one is divided")
+    else:
+        for nl in db.node_lists:
+            data = stored.data.get(encode_name(nl.name))
+            if data is None:
+                problem = (f"restart file {path!r} has no global ids for node list "
+                           f"{nl.name!r}")
+                break
+            ids[nl.name] = np.asarray(data, dtype=np.int64)
+    # every rank learns of another's refusal (before any of them re-divides the nodes)
+    said = parallel.comm.allgather(problem)
+    refused = [(r, p) for r, p in enumerate(said) if p is not None]
+    if refused:
+        raise RestartError(problem if problem is not None else
+                           f"MPI rank {refused[0][0]}: {refused[0][1]}")
     differs = any(not np.array_equal(ids[nl.name], nl.global_ids) for nl in db.node_lists)
     if parallel.allreduce_max(int(differs)):
         assign(db, ids)

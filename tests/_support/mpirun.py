@@ -22,6 +22,13 @@ def launcher(ranks):
 def stdout(cmd, no_mpi, script, args=(), timeout=300):
     """What ``script`` prints, run under ``cmd`` (a launcher, or [] for a serial run
     without MPI when ``no_mpi``)."""
+    out = run(cmd, no_mpi, script, args, timeout)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def run(cmd, no_mpi, script, args=(), timeout=300):
+    """The finished process of ``script`` under ``cmd`` (see :func:`stdout`)."""
     env = dict(os.environ)
     env.pop("SPHERAL_NO_MPI", None)
     if no_mpi:
@@ -29,7 +36,6 @@ def stdout(cmd, no_mpi, script, args=(), timeout=300):
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     # one thread per rank: two ranks on a two-core machine
     env.setdefault("SPHERAL_NUM_THREADS", "1")
-    out = subprocess.run(cmd + [sys.executable, "-c", script, *map(str, args)], env=env,
-                         capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    return out.stdout
+    return subprocess.run(cmd + [sys.executable, "-c", script, *map(str, args)], env=env,
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          check=False)

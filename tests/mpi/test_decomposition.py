@@ -12,7 +12,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from mpirun import launcher, needs_mpiexec, stdout
+from mpirun import launcher, needs_mpiexec, run, stdout
 
 pytestmark = needs_mpiexec
 
@@ -372,3 +372,42 @@ def test_a_package_that_may_read_every_node_is_refused_on_a_divided_problem():
     lines = [ln for ln in stdout(launcher(2), False, NOT_LOCAL).splitlines()
              if ln.startswith("RESULT")]
     assert lines == ["RESULT refused 0", "RESULT refused 0"]
+
+
+# rank 1's viscosity votes a dt below dt_min (a local blow-up) from the third vote on,
+# in `spheral run`; or rank 0's plot fails (a full disk): every rank fails alike, and the
+# summary says why, instead of ranks waiting for each other or pairing mismatched
+# collectives
+LOCAL_FAILURE = textwrap.dedent("""
+    import sys
+    from spheral import parallel
+    from spheral.cli import main
+    from spheral.physics.viscosity import MonaghanGingoldViscosity as Q
+    import spheral.plotting
+
+    calls, real = [0], Q.dt
+
+    def dt(self, *args, **kwargs):
+        calls[0] += 1
+        vote = real(self, *args, **kwargs)
+        return (1e-30, "planted blow-up") if parallel.rank == 1 and calls[0] >= 3 else vote
+
+    def full_disk(*args, **kwargs):
+        raise OSError("disk full (planted)")
+
+    if sys.argv[1] == "dt":
+        Q.dt = dt
+    else:
+        spheral.plotting.plot_profiles = full_disk
+    raise SystemExit(main(["run", "sod", "--set", "n=50", "--out", sys.argv[2],
+                           "--no-progress"]))
+""")
+
+
+@pytest.mark.parametrize("what,said", [("dt", "planted blow-up"),
+                                       ("plot", "disk full (planted)")])
+def test_a_failure_on_one_rank_fails_the_run_on_every_rank(tmp_path, what, said):
+    out = run(launcher(2), False, LOCAL_FAILURE, [what, tmp_path], timeout=120)
+    assert out.returncode != 0 and said in out.stderr
+    s = _summary(tmp_path)
+    assert s["status"] == "failed" and said in s["error"]
