@@ -144,6 +144,7 @@ class DtSelection:
                 f"{self.name}: no finite positive dt (got {dt!r}): no package voted a positive "
                 "dt and dt_max is infinite; set dt_max or give a package a dt vote")
         label = limiter if isinstance(limiter, str) else limiter.label()
+        self._dt_choice = (dt, label, reason)
         return dt, label, reason
 
     def select_step_dt(self, max_time, state, derivs):
