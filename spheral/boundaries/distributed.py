@@ -39,7 +39,7 @@ _TAG = 7_101
 class _Exchange:
     """One node list's sends (rank, rows) and receives (rank, first ghost row, count)."""
 
-    __slots__ = ("count", "first", "node_list", "recvs", "sends")
+    __slots__ = ("count", "first", "masks", "node_list", "recvs", "sends")
 
     def __init__(self, node_list, sends, recvs, first, count):
         self.node_list = node_list
@@ -47,6 +47,7 @@ class _Exchange:
         self.recvs = recvs
         self.first = first
         self.count = count
+        self.masks = np.zeros(count, dtype=np.int64)
 
 
 class DistributedBoundary:
@@ -62,6 +63,7 @@ class DistributedBoundary:
     def __init__(self, comm=None):
         self._comm = comm
         self._sets = {}
+        self._physical = ()
 
     @property
     def comm(self):
@@ -131,7 +133,48 @@ class DistributedBoundary:
                     first += int(c)
             nl.set_ghost_count(nl.n_ghost + (first - n_all))
             self._sets[nl.name] = _Exchange(nl, sends[nl.name], recvs, n_all, first - n_all)
-        self.update_ghost_nodes(db)
+        # positions and H, and which walls each row images through (the compatible
+        # energy's pair split needs it: a pair with a wall ghost of another rank's node
+        # takes the split its image pair would on that rank)
+        masks = self._wall_masks(db)
+        for nl in lists:
+            ex = self._sets[nl.name]
+            column = np.zeros((nl.num_nodes, 1))
+            column[:ex.first, 0] = masks[nl.name][:ex.first]
+            if ex.sends or ex.recvs:
+                self._exchange_many(ex, [nl.position, nl.H], [column])
+            ex.masks = column[ex.first:, 0].astype(np.int64)
+
+    def set_physical_boundaries(self, boundaries):
+        """The boundaries applied before this one (the integrators set them at each step),
+        whose ghosts this rank sends as rows with the walls they image through."""
+        self._physical = tuple(b for b in boundaries if b is not self)
+
+    @property
+    def physical_boundaries(self):
+        return self._physical
+
+    def ghost_walls(self, node_list):
+        """For each ghost received on ``node_list``: the bit mask of the physical
+        boundaries (bit k: :attr:`physical_boundaries` [k]) its sending rank made it
+        through, 0 for another rank's internal node, -1 where unknown."""
+        s = self._sets.get(getattr(node_list, "name", node_list))
+        return np.empty(0, dtype=np.int64) if s is None else s.masks.copy()
+
+    def _wall_masks(self, db):
+        # the mask of every row now on each node list, as in
+        # spheral.physics.hydro._image_pairs.ghost_sets (later boundaries image earlier
+        # ghosts); boundaries past the 52nd are not told apart (float-exact masks): -1
+        out = {nl.name: np.zeros(nl.num_nodes, dtype=np.int64) for nl in db.node_lists}
+        for bit, b in enumerate(self._physical):
+            for nl in db.node_lists:
+                if nl not in getattr(b, "node_lists", ()):
+                    continue
+                m = out[nl.name]
+                g = np.asarray(b.ghost_nodes(nl), dtype=np.int64)
+                c = np.asarray(b.control_nodes(nl), dtype=np.int64)
+                m[g] = -1 if bit >= 52 else np.where(m[c] < 0, -1, m[c] | (1 << bit))
+        return out
 
     def update_ghost_nodes(self, db=None):
         """Exchange the ghosts' positions and H."""
@@ -175,12 +218,13 @@ class DistributedBoundary:
         if s.sends or s.recvs:
             self._exchange_many(s, [field])
 
-    def _exchange_many(self, s, fields):
-        # the rows of every field side by side: one message to and from each peer
+    def _exchange_many(self, s, fields, arrays=()):
+        # the rows of every field (and of the 2D float arrays over the rows) side by
+        # side: one message to and from each peer
         comm = self.comm
         nl = s.node_list
         n = s.first + s.count
-        columns = []
+        columns = list(arrays)
         for f in fields:
             data = f.all_values
             if data.shape[0] < n:

@@ -101,6 +101,8 @@ class GhostsAndConnectivity:
                 if not any(b is domain for b in p.boundaries):
                     p.append_boundary(domain)
         self._boundaries = tuple(self.unique_boundary_conditions())
+        if domain is not None:
+            domain.set_physical_boundaries(self._boundaries)
         # the packages that keep data between calls outside the State (Physics.save_cache)
         self._cached_packages = tuple(
             p for p in self._packages if _keeps_cache(p))

@@ -411,3 +411,69 @@ def test_a_failure_on_one_rank_fails_the_run_on_every_rank(tmp_path, what, said)
     assert out.returncode != 0 and said in out.stderr
     s = _summary(tmp_path)
     assert s["status"] == "failed" and said in s["error"]
+
+
+# two fluid node lists of different resolution side by side in a box of four walls: pairs
+# between the lists and with the walls' ghosts (ghosts of ghosts at the corners) cross the
+# ranks, and the compatible energy's split of each such pair must be the whole problem's
+TWO_LISTS = textwrap.dedent("""
+    import sys
+    import numpy as np
+    import spheral as sph
+    from spheral import parallel
+    from spheral.controller import conserved_totals
+    from spheral.eos import GammaLawGas
+    from spheral.physics.hydro import SPH
+    from spheral.scenes._hydro_common import make_integrator, make_kernel, reflecting, start_up
+
+    kernel = make_kernel("CubicSpline", 2)
+    rng = np.random.default_rng(1)
+    lists = []
+    for name, (lo, hi), nx, rho0, P0 in (("a", (0.0, 0.5), 10, 1.0, 1.0),
+                                         ("b", (0.5, 1.0), 6, 0.25, 0.1)):
+        dx = (hi - lo) / nx
+        g = np.meshgrid(lo + (np.arange(nx) + 0.5) * dx,
+                        (np.arange(int(round(1.0 / dx))) + 0.5) * dx, indexing="ij")
+        x = np.stack([a.ravel() for a in g], axis=1)
+        x += 0.05 * dx * (rng.random(x.shape) - 0.5)
+        nl = sph.FluidNodeList(name, n=x.shape[0], dim=2, eos=GammaLawGas(1.4),
+                               n_per_h=1.51, kernel_extent=kernel.kernel_extent)
+        nl.position.values[...] = x
+        nl.mass.values[...] = rho0 * dx ** 2
+        nl.mass_density.values[...] = rho0
+        nl.specific_thermal_energy.values[...] = P0 / (0.4 * rho0)
+        nl.velocity.values[...] = 0.1 * (rng.random(x.shape) - 0.5)
+        nl.H.values[...] = np.eye(2)[None] / (1.51 * dx)
+        lists.append(nl)
+    db = sph.DataBase(lists)
+    hydro = SPH(db, kernel, cfl=0.3)
+    walls = [reflecting((0.0, 0.0), (1.0, 0.0)), reflecting((1.0, 0.0), (-1.0, 0.0)),
+             reflecting((0.0, 0.0), (0.0, 1.0)), reflecting((0.0, 1.0), (0.0, -1.0))]
+    walls = walls if sys.argv[2] == "box" else walls[2:]
+    for w in walls:
+        hydro.append_boundary(w)
+    start_up(db, hydro, walls)
+    integ = make_integrator("CheapSynchronousRK2", db, [hydro], dt_min=1e-10, dt_max=0.01)
+    if parallel.size > 1:
+        parallel.distribute(db)
+    for _ in range(15):
+        integ.step(1.0)
+    energy = conserved_totals(db)["total_energy"]
+    with parallel.gathered(db):
+        out = {nl.name + ":" + k: np.array(getattr(nl, k).values) for nl in db.node_lists
+               for k in ("position", "velocity", "mass_density", "specific_thermal_energy")}
+    if parallel.rank == 0:
+        np.savez(sys.argv[1], energy=energy, **out)
+""")
+
+
+@pytest.mark.parametrize("walls,ranks", [("box", 2), ("box", 3), ("y", 2)])
+def test_two_node_lists_in_a_walled_box_give_the_serial_result(tmp_path, walls, ranks):
+    """Also with walls across the division only (y = 0 and 1), where each rank's band of
+    wall ghosts must be the whole problem's."""
+    stdout(launcher(None), True, TWO_LISTS, [tmp_path / "serial.npz", walls])
+    stdout(launcher(ranks), False, TWO_LISTS, [tmp_path / "divided.npz", walls])
+    a, b = np.load(tmp_path / "serial.npz"), np.load(tmp_path / "divided.npz")
+    assert float(b["energy"]) == pytest.approx(float(a["energy"]), rel=1e-12, abs=0.0)
+    for k in a.files:
+        assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), k

@@ -44,10 +44,7 @@ def ghost_sets(lay, boundaries):
     walls = np.zeros(n, dtype=np.int64)
     for bi, bnd in enumerate(boundaries if len(boundaries) <= 62 else ()):
         if isinstance(bnd, DistributedBoundary):
-            # another rank's nodes: their pairs are internal pairs of the whole problem
-            # (the owning rank has the mirror pair), so they take the symmetric split
-            for _, nl, s, ni in lay.segments():
-                internal[bnd.ghost_nodes(nl) + s] = 1
+            _received(lay, boundaries, bnd, internal, walls)
             continue
         for _, nl, s, ni in lay.segments():
             if nl not in getattr(bnd, "node_lists", ()):
@@ -57,6 +54,51 @@ def ghost_sets(lay, boundaries):
             root[gs] = root[cs]
             walls[gs] = walls[cs] | (1 << bi)
     return internal, root, walls
+
+
+def _received(lay, boundaries, bnd, internal, walls):
+    # another rank's rows: its internal nodes are internal nodes of the whole problem (the
+    # owning rank has the mirror pair: the symmetric split); its ghosts of walls keep the
+    # walls they image through, in this package's numbering of the boundaries (-1 where
+    # one of those is not this package's), and themselves as root (their control is on
+    # the other rank), for the matching in received_pair_flags
+    index = {id(b): k for k, b in enumerate(boundaries)}
+    bits = [index.get(id(b), -1) for b in bnd.physical_boundaries]
+    for _, nl, s, _ in lay.segments():
+        g = bnd.ghost_nodes(nl) + s
+        masks = bnd.ghost_walls(nl)
+        internal[g[masks == 0]] = 1
+        out = np.zeros(masks.size, dtype=np.int64)
+        bad = masks < 0
+        for k, j in enumerate(bits):
+            has = (masks > 0) & ((masks >> k) & 1).astype(bool)
+            if j < 0:
+                bad |= has
+            else:
+                out[has] |= np.int64(1) << j
+        out[bad] = -1
+        walls[g[masks != 0]] = out[masks != 0]
+
+
+def received_pair_flags(sets, pi, pj):
+    """``(pairs, flags)`` of the pairs (i, g) with g a wall ghost another rank sent:
+    local (1) unless i has a ghost of its own through the same walls. That ghost g' makes
+    the image pair (c, g') on the other rank (it is sent there when in reach), and the pair
+    list there holds it exactly when this one holds (i, g): reflections keep the
+    separation and swap the two smoothing scales. Otherwise the split is local, as the
+    whole problem's matching would find it. None when there is no such pair."""
+    internal, root, walls = sets
+    n = root.size
+    own = root != np.arange(n)
+    foreign = (internal == 0) & ~own
+    k = foreign[pj].nonzero()[0]
+    if k.size == 0:
+        return None
+    local = own.nonzero()[0]
+    have = root[local] + 1j * walls[local].astype(np.float64)
+    want = pi[k] + 1j * walls[pj[k]].astype(np.float64)
+    flags = np.where((walls[pj[k]] >= 0) & np.isin(want, have), 0, 1).astype(np.int8)
+    return k, flags
 
 
 def unpaired(scratch, boundaries, db, lay, pi, pj):
@@ -101,11 +143,17 @@ def unpaired(scratch, boundaries, db, lay, pi, pj):
             sets = (plan, (walls, lay.n_total), ghost_sets(lay, boundaries))
             scratch["ghost sets"] = sets
         cached = scratch["ghost pairs"] = ((key, walls)
-                                            + image_pairs(pi, pj, sets[2]))
-    base, cand = cached[2:]
-    if cand is None:
+                                            + image_pairs(pi, pj, sets[2])
+                                            + (received_pair_flags(sets[2], pi, pj),))
+    base, cand, received = cached[2:]
+    if cand is None and received is None:
         return base
     flags = np.empty_like(base)
-    _ghost_pairs.ghost_pair_flags(base, *cand, np.ascontiguousarray(lay.gather(HFN.position)),
-                                  flags)
+    if cand is None:
+        flags[...] = base
+    else:
+        _ghost_pairs.ghost_pair_flags(base, *cand,
+                                      np.ascontiguousarray(lay.gather(HFN.position)), flags)
+    if received is not None:
+        flags[received[0]] = received[1]
     return flags
