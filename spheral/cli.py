@@ -60,6 +60,9 @@ def _common_run_flags(p):
                    help="write a restart file every K cycles and at the end (0: never)")
     p.add_argument("--snapshot-every", type=int, metavar="K",
                    help="write an HDF5 snapshot every K cycles (0: never)")
+    p.add_argument("--redistribute-every", type=int, metavar="K",
+                   help="under mpiexec, divide the nodes between the ranks again as they lie "
+                        "every K cycles (0: never, the default)")
     p.add_argument("--max-steps", type=int, metavar="N", help="stop after N steps")
     p.add_argument("--max-wall", metavar="HH:MM[:SS]",
                    help="wall-clock budget: near its end the run writes a restart file and "
@@ -299,7 +302,7 @@ def _cmd_run(argv):
 
 
 def _check_flags(args):
-    for flag in ("restart_every", "snapshot_every", "max_steps"):
+    for flag in ("restart_every", "snapshot_every", "max_steps", "redistribute_every"):
         v = getattr(args, flag)
         if v is not None and v < 0:
             raise UsageError(f"--{flag.replace('_', '-')} must be >= 0, got {v}")
@@ -342,11 +345,14 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
         raise UsageError(f"scene {scene.name!r} cannot be built: {exc}") from None
     from . import parallel
 
-    if parallel.size > 1:
-        # each rank owns part of the nodes (the same parts on a restart: the split of the
-        # rebuilt set-up is the split the restart files were written with)
-        parallel.distribute(problem.db)
     meta = restart_meta or {}
+    redistribute_every = (args.redistribute_every if args.redistribute_every is not None
+                          else meta.get("redistribute_every", 0))
+    if parallel.size > 1:
+        # each rank owns part of the nodes (a restart then gives each rank the nodes of
+        # its file)
+        parallel.distribute(problem.db)
+        problem.integrator.redistribute_every = redistribute_every or 0
     goal = args.goal_time if args.goal_time is not None else meta.get("goal_time",
                                                                        problem.goal_time)
     outputs = dict(problem.outputs or {})
@@ -367,7 +373,8 @@ def run_problem(scene, out, args, argv=(), restart_file=None, restart_meta=None)
                                           restart_file)
     metadata = {"scene": scene.spec(), "scene_choices": choices, "goal_time": goal, "out": out,
                 "plot": plot, "restart_every": restart_every or 0,
-                "snapshot_every": snapshot_every or 0, "argv": list(argv)}
+                "snapshot_every": snapshot_every or 0,
+                "redistribute_every": redistribute_every or 0, "argv": list(argv)}
     integ = problem.integrator
     n_nodes = (integ.db.n_internal if parallel.size == 1 else
                int(parallel.allreduce_sum(integ.db.n_internal)) // (

@@ -222,11 +222,13 @@ def test_cli_run_restart_and_summary_on_two_ranks(tmp_path):
     serial, two, again = tmp_path / "serial", tmp_path / "two", tmp_path / "again"
     _cli([], "run", "sod", "--set", "n=50", "--out", serial, "--no-plot", "--no-progress")
     _cli(launcher(2), "run", "sod", "--set", "n=50", "--out", two, "--no-plot",
-         "--no-progress", "--restart-every", "20", "--snapshot-every", "10")
+         "--no-progress", "--restart-every", "20", "--snapshot-every", "10",
+         "--redistribute-every", "7")
     files = sorted(p.name for p in (two / "restart").iterdir())
     assert "sod_cycle000020_rank0000.h5" in files and "sod_cycle000020_rank0001.h5" in files
     s = _summary(two)
     assert s["ranks"] == 2 and sum(s["nodes_per_rank"]) == s["n_nodes"] == 56
+    assert s["counters"]["redistributions"] == 5                # cycles 7, 14, ..., 35
     assert min(s["nodes_per_rank"]) > 0
     # the snapshots' series shows both ranks' parts, each read from its rank's file
     from spheral.io.xdmf import read_series
