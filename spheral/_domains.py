@@ -16,7 +16,6 @@ import hashlib
 
 import numpy as np
 
-from . import parallel
 from .errors import ParallelError, ValidationError
 from .field_names import HydroFieldNames as HFN
 
@@ -112,7 +111,7 @@ def _whole(comm, nl, extra):
     return ids[order], {k: np.concatenate([p[1][k] for p in parts])[order] for k in names}
 
 
-def distribute(db, weights=None, comm=None, carry=None):
+def distribute(db, comm, weights=None, carry=None):
     """Divide the nodes of ``db`` over the MPI ranks (every node owned by exactly one rank).
 
     Parameters
@@ -123,8 +122,8 @@ def distribute(db, weights=None, comm=None, carry=None):
     weights : dict, optional
         Work per node, ``{node list name: array over the whole node list in global-id
         order}``; the default counts every node as 1.
-    comm : mpi4py communicator, optional
-        Default :data:`spheral.parallel.comm`.
+    comm : mpi4py communicator
+        :func:`spheral.parallel.distribute` passes :data:`spheral.parallel.comm`.
     carry : dict, optional
         Arrays over the internal nodes to move with them, ``{node list name: {label:
         array}}`` (what an integrator keeps between steps in node order); each is replaced
@@ -148,7 +147,6 @@ def distribute(db, weights=None, comm=None, carry=None):
         domain_boundary,
     )
 
-    comm = parallel.comm if comm is None else comm
     size, rank = comm.Get_size(), comm.Get_rank()
     if size == 1:
         return None
@@ -198,13 +196,12 @@ def distribute(db, weights=None, comm=None, carry=None):
     return boundary
 
 
-def assign(db, ids, comm=None):
+def assign(db, ids, comm):
     """Give each rank of a divided ``db`` exactly the nodes ``ids[node list name]`` (global
     ids, in that order), wherever they are now: the division a restart file was written
     with. Collective; every id must be owned by exactly one rank's list."""
     from .boundaries.distributed import _set_domain_boundary, domain_boundary
 
-    comm = parallel.comm if comm is None else comm
     for nl in db.node_lists:
         nl.set_ghost_count(0)
     for nl in db.node_lists:
@@ -230,14 +227,13 @@ def assign(db, ids, comm=None):
 
 
 @contextlib.contextmanager
-def gathered(db, comm=None):
+def gathered(db, comm):
     """Inside the block every node list on every rank holds the whole problem's internal
     nodes in global-id order (every field: the node list's own and the packages'); on
     leaving, each rank's own nodes and ghosts come back exactly as they were. A no-op unless
     ``db`` was distributed over more than one rank."""
     from .boundaries.distributed import domain_boundary
 
-    comm = parallel.comm if comm is None else comm
     if domain_boundary(db) is None or comm.Get_size() == 1:
         yield db
         return

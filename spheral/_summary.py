@@ -5,7 +5,6 @@ import json
 import math
 
 from . import parallel
-from ._domains import gathered
 from ._version import __version__
 from .boundaries.distributed import domain_boundary
 
@@ -53,7 +52,7 @@ def build_summary(ctrl, problem, scene, status="ok", error=None, files=None, goa
     stats = ctrl.run_stats()
     errors = {}
     if problem.errors is not None and error is None:
-        with gathered(problem.db):
+        with parallel.gathered(problem.db):
             errors = problem.errors(problem.db, ctrl.time)
     spec = scene.spec()
     spec.pop("text", None)

@@ -486,9 +486,9 @@ def _write_outputs(ctrl, problem, scene, out, plot):
     if problem.profiles is not None:
         import numpy as np
 
-        from ._domains import gathered
+        from . import parallel
 
-        with gathered(problem.db):
+        with parallel.gathered(problem.db):
             # the whole problem's profiles on every rank, copied out of the gathered fields
             profiles = {k: (tuple(None if a is None else np.array(a) for a in v)
                             if isinstance(v, tuple) else np.array(v))

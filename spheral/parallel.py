@@ -236,14 +236,15 @@ def distribute(db, weights=None, comm=None, carry=None):
     """Divide the nodes of ``db`` over the MPI ranks along a Morton curve; see
     :func:`spheral._domains.distribute` (a no-op returning None with one rank)."""
     from ._domains import distribute as _distribute
-    return _distribute(db, weights=weights, comm=comm, carry=carry)
+    return _distribute(db, _resolve()[0] if comm is None else comm, weights=weights,
+                       carry=carry)
 
 
 def gathered(db, comm=None):
     """Context manager: the whole problem's nodes on every rank, in global-id order, inside
     the block; see :func:`spheral._domains.gathered`."""
     from ._domains import gathered as _gathered
-    return _gathered(db, comm=comm)
+    return _gathered(db, _resolve()[0] if comm is None else comm)
 
 
 def _reset_for_tests():

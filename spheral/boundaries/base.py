@@ -54,6 +54,11 @@ def division_epoch(db):
     return db.__dict__.get("_division_epoch", 0)
 
 
+def _max_op():
+    from mpi4py import MPI
+    return MPI.MAX
+
+
 def support_radius(H, kernel_extent):
     """Radius of the sphere containing every point a node's kernel reaches.
 
@@ -318,7 +323,7 @@ class Boundary:
             connectivity is wanted, as Spheral's integrator does).
         """
         # a divided problem: every rank makes its ghosts in the band of the whole problem
-        self._divided = domain_boundary(db) is not None
+        self._domain = domain_boundary(db)
         for nl in db.node_lists:
             self._check_dim(nl)
             s = self._entry(nl, create=True)
@@ -584,10 +589,9 @@ class Boundary:
         every rank for every node list), so that the ghosts are those of the whole
         problem."""
         local = float(R[touching].max()) if touching.any() else 0.0
-        if getattr(self, "_divided", False):
-            from .. import parallel
-
-            local = float(parallel.allreduce_max(local))
+        domain = getattr(self, "_domain", None)
+        if domain is not None:
+            local = float(domain.comm.allreduce(local, op=_max_op()))
         return local
 
     def _select(self, nl, extent_factor):  # pragma: no cover - abstract

@@ -27,7 +27,6 @@ it holds no ghost would leave its peers waiting).
 
 import numpy as np
 
-from .. import parallel
 from ..errors import ParallelError
 from .base import GHOST_EPOCH, _set_domain_boundary, domain_boundary, support_radius
 
@@ -60,14 +59,15 @@ class DistributedBoundary:
     #: culling would drop rows a peer sends to, and the exchange counts would differ
     allow_ghost_culling = False
 
-    def __init__(self, comm=None):
+    def __init__(self, comm):
         self._comm = comm
         self._sets = {}
         self._physical = ()
 
     @property
     def comm(self):
-        return parallel.comm if self._comm is None else self._comm
+        """The communicator of the ranks the problem is divided between."""
+        return self._comm
 
     def _label(self):
         return type(self).__name__
