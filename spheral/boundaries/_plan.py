@@ -281,7 +281,7 @@ def refresh_fields(db, boundaries, fields, positions_and_H=False):
     if type(boundaries) is not tuple:
         boundaries = tuple(boundaries)
     domain = None
-    if boundaries and isinstance(boundaries[-1], DistributedBoundary):
+    if boundaries and boundaries[-1].__class__ is DistributedBoundary:
         # the other ranks' nodes, after every physical boundary: the physical ones keep
         # their compiled plan, and the domain exchanges all the fields in one go
         boundaries, domain = boundaries[:-1], boundaries[-1]

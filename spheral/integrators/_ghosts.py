@@ -56,11 +56,12 @@ class GhostsAndConnectivity:
     """Mixin of :class:`~spheral.integrators.Integrator`: boundaries, ghosts, connectivity."""
 
     # -- boundaries and requirements ----------------------------------------------------------
-    def unique_boundary_conditions(self):
+    def unique_boundary_conditions(self, domain=False):
         """Every boundary attached to some package, once, in first-seen order; the
         DataBase's :class:`~spheral.boundaries.DistributedBoundary` (after
         :func:`spheral.parallel.distribute`) last."""
-        domain = domain_boundary(self.db)
+        if domain is False:
+            domain = domain_boundary(self.db)
         seen, out = {id(domain)}, []
         for p in self._packages:
             for b in p.boundaries:
@@ -87,7 +88,7 @@ class GhostsAndConnectivity:
         self.require_overlap_connectivity = ro
         self.require_intersection_connectivity = ri
         self.require_connectivity = rc or rg or ro or ri
-        domain = domain_boundary(self.db)
+        domain = self._domain = domain_boundary(self.db)
         if domain is not None:
             # a distributed DataBase: every package pairs with the other ranks' nodes
             # through the domain boundary, last, after the physical boundaries
@@ -100,7 +101,7 @@ class GhostsAndConnectivity:
                         "undivided problem, or declare the flag if its work is local")
                 if not any(b is domain for b in p.boundaries):
                     p.append_boundary(domain)
-        self._boundaries = tuple(self.unique_boundary_conditions())
+        self._boundaries = tuple(self.unique_boundary_conditions(domain))
         if domain is not None:
             domain.set_physical_boundaries(self._boundaries)
         # the packages that keep data between calls outside the State (Physics.save_cache)

@@ -14,7 +14,6 @@ import numpy as np
 
 from .. import parallel
 from .._kernels import _policy_ops as _ops
-from ..boundaries.distributed import domain_boundary
 from ..errors import DomainError, NonFiniteError, PhysicsError
 from ..field import Field
 from ..field_names import KEY_SEPARATOR
@@ -142,7 +141,7 @@ class PackageHooks:
         """``state.update(derivs, multiplier, t, dt, dependent_only)``, timed and counted."""
         t0 = _perf()
         self._where = ("State.update", None)
-        if domain_boundary(self.db) is None:
+        if self._domain is None:
             state.update(derivs, multiplier, t, dt, dependent_only=dependent_only)
             if self.domain_tolerance is not None or self._eos_floors:
                 self._check_domain(state)

@@ -275,6 +275,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self.dt_check_multiplier = dt_check_multiplier
         self.redistribute_every = redistribute_every
         self._divided_at = None      # the cycle of the last redistribution
+        self._domain = None          # the DataBase's DistributedBoundary (each step)
         self.last_dt = last_dt
         self.current_time = current_time
         self.current_cycle = current_cycle
@@ -580,7 +581,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             stats["rejected_steps"] += 1
             self._restore(state, clock, conn0, multiplier=False)
             self._after_rejection(attempt)
-            if domain_boundary(self.db) is not None:
+            if self._domain is not None:
                 # every rank of a divided problem recreates its ghosts, or none does
                 self._force_ghost_reset = bool(parallel.allreduce_max(
                     int(self._force_ghost_reset)))

@@ -4,7 +4,7 @@ import numpy as np
 
 from .._kernels._registry import load_internal, save_internal
 from .. import parallel
-from ..boundaries.base import division_epoch, domain_boundary
+from ..boundaries.base import division_epoch
 from ..field import Field
 from ..field_names import KEY_SEPARATOR
 from .base import Integrator
@@ -70,16 +70,17 @@ class CheapSynchronousRK2(Integrator):
         # arrays of the previous step in place (one compiled pass)
         self._midpoint = save_internal(derivs, self._midpoint or {}, Field)
         self._midpoint_cycle = self.current_cycle
-        self._midpoint_epoch = division_epoch(self.db)
+        self._midpoint_epoch = 0 if self._domain is None else division_epoch(self.db)
 
     def _recall(self, derivs):
         """Load the stored midpoint derivatives into ``derivs``; False if they do not fit."""
         saved = self._midpoint
         fits = (saved is not None and self._midpoint_cycle == self.current_cycle
-                and self._midpoint_epoch == division_epoch(self.db))
+                and self._midpoint_epoch == (0 if self._domain is None
+                                             else division_epoch(self.db)))
         numbers_left = load_internal(derivs, saved, Field) if fits else None
         ok = numbers_left is not None
-        if domain_boundary(self.db) is not None:
+        if self._domain is not None:
             # the ranks of a divided problem all recall, or none does: a rank alone
             # evaluating fresh derivatives would make exchanges the others do not (what a
             # rank loaded is then overwritten by that evaluation)

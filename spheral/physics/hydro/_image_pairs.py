@@ -144,7 +144,9 @@ def unpaired(scratch, boundaries, db, lay, pi, pj):
             scratch["ghost sets"] = sets
         cached = scratch["ghost pairs"] = ((key, walls)
                                             + image_pairs(pi, pj, sets[2])
-                                            + (received_pair_flags(sets[2], pi, pj),))
+                                            + (received_pair_flags(sets[2], pi, pj)
+                                               if boundaries and boundaries[-1].__class__
+                                               is DistributedBoundary else None,))
     base, cand, received = cached[2:]
     if cand is None and received is None:
         return base
