@@ -137,15 +137,13 @@ def distribute(db, comm, weights=None, carry=None):
 
     Notes
     -----
-    Call it before the integrator's first step, or between steps: what packages keep in
-    node order outside the node lists' fields (the midpoint derivatives of
-    CheapSynchronousRK2, the implicit integrators' history) is not carried over.
+    Call it before the integrator's first step, or between steps: what an integrator keeps
+    in node order outside the node lists' fields is then not carried over (a new division
+    epoch: CheapSynchronousRK2 evaluates its predictor afresh on every rank), whereas the
+    integrators' ``redistribute_every`` carries it with the nodes.
     """
-    from .boundaries.distributed import (
-        DistributedBoundary,
-        _set_domain_boundary,
-        domain_boundary,
-    )
+    from .boundaries.base import _set_domain_boundary, domain_boundary
+    from .boundaries.distributed import DistributedBoundary
 
     size, rank = comm.Get_size(), comm.Get_rank()
     if size == 1:
@@ -200,7 +198,7 @@ def assign(db, ids, comm):
     """Give each rank of a divided ``db`` exactly the nodes ``ids[node list name]`` (global
     ids, in that order), wherever they are now: the division a restart file was written
     with. Collective; every id must be owned by exactly one rank's list."""
-    from .boundaries.distributed import _set_domain_boundary, domain_boundary
+    from .boundaries.base import _set_domain_boundary, domain_boundary
 
     for nl in db.node_lists:
         nl.set_ghost_count(0)

@@ -592,13 +592,35 @@ def rebuild_scene(spec):
     raise RestartError(f"restart metadata describes a scene of unknown kind {kind!r}")
 
 
-def _cmd_restart(argv):
+def _read_on_every_rank(path):
+    """This rank's restart file; under MPI every rank learns of another's failure to read
+    its own (it would otherwise wait for that rank in the set-up)."""
+    from . import parallel
     from .errors import RestartError
     from .io.restart import read_restart
 
+    error, restart = None, None
+    try:
+        restart = read_restart(path)
+    except Exception as exc:
+        error = exc if isinstance(exc, RestartError) else RestartError(
+            f"restart file {path!r} cannot be read: {type(exc).__name__}: {exc}")
+    if parallel.size > 1:
+        said = parallel.comm.allgather(None if error is None else str(error))
+        bad = [(r, w) for r, w in enumerate(said) if w is not None]
+        if bad and error is None:
+            error = RestartError(f"MPI rank {bad[0][0]}: {bad[0][1]}")
+    if error is not None:
+        raise error
+    return restart
+
+
+def _cmd_restart(argv):
+    from .errors import RestartError
+
     args = _restart_parser().parse_args(argv)
     _check_flags(args)
-    restart = read_restart(args.file)
+    restart = _read_on_every_rank(args.file)
     meta = restart.metadata
     if "scene" not in meta:
         raise RestartError(

@@ -16,8 +16,8 @@ import numpy as np
 
 from . import parallel
 from .boundaries import DistributedBoundary, PeriodicBoundary
-from .boundaries.distributed import domain_boundary
-from .errors import StepFailedError, ValidationError
+from .boundaries.distributed import domain_boundary, fail_together
+from .errors import RestartError, StepFailedError, ValidationError
 from .nodes import FluidNodeList
 
 __all__ = ["Controller", "conserved_totals"]
@@ -339,9 +339,22 @@ class Controller:
         from .io.restart import read_restart
 
         t0 = _time.perf_counter()
-        restart = read_restart(path)
-        self._allocate()
-        restart.restore(self.integrator)
+        error = None
+        try:
+            restart = read_restart(path)
+            self._allocate()
+            restart.restore(self.integrator)
+        except Exception as exc:
+            error = exc
+        if domain_boundary(self.db) is not None:
+            # every rank of a divided problem learns of another's refusal
+            said = domain_boundary(self.db).comm.allgather(
+                None if error is None else f"{type(error).__name__}: {error}")
+            bad = [(r, w) for r, w in enumerate(said) if w is not None]
+            if bad and error is None:
+                error = RestartError(f"MPI rank {bad[0][0]} refused the restore: {bad[0][1]}")
+        if error is not None:
+            raise error
         self._dependencies()
         restart.restore(self.integrator)
         self._started = True
@@ -354,10 +367,27 @@ class Controller:
 
     def _maybe_dump(self):
         c = self.cycle
-        if self.restart_step and c % self.restart_step == 0 and c != self._last_restart_cycle:
-            self.write_restart()
-        if self.snapshot_step and c % self.snapshot_step == 0:
-            self.write_snapshot()
+        error = None
+        try:
+            if (self.restart_step and c % self.restart_step == 0
+                    and c != self._last_restart_cycle):
+                self.write_restart()
+            if self.snapshot_step and c % self.snapshot_step == 0:
+                self.write_snapshot()
+        except Exception as exc:
+            if domain_boundary(self.db) is None:
+                raise
+            error = exc
+        if domain_boundary(self.db) is not None:
+            # every rank of a divided problem writes at the same cycles: they learn of
+            # another's failed write here and fail together
+            said = domain_boundary(self.db).comm.allgather(
+                None if error is None else f"{type(error).__name__}: {error}")
+            bad = [(r, w) for r, w in enumerate(said) if w is not None]
+            if error is not None:
+                raise error
+            if bad:
+                raise OSError(f"MPI rank {bad[0][0]} failed to write its file: {bad[0][1]}")
 
     def write_snapshot(self, path=None, extra=None):
         """Write an HDF5 snapshot of the current fields; returns the path.
@@ -378,16 +408,32 @@ class Controller:
             from .io.xdmf import xdmf_arrays
 
             arrays, lists = xdmf_arrays(self.db)
-        written = write_snapshot(path, self.db, time=self.time, cycle=self.cycle,
-                                 packages=self.packages, extra=extra, metadata=self.metadata,
-                                 for_series=arrays)
-        self.snapshot_files.append(written)
-        if series and domain_boundary(self.db) is not None:
-            # a divided problem: the series shows every rank's part, each from its file
-            parts = parallel.comm.gather((os.path.abspath(written), lists), root=0)
-            if parallel.rank == 0:
-                lists = [(f"{item[0]} (rank {r})",) + tuple(item[1:4]) + (own,)
-                         for r, (own, ls) in enumerate(parts) for item in ls]
+        domain = domain_boundary(self.db) if series else None
+        try:
+            written = write_snapshot(path, self.db, time=self.time, cycle=self.cycle,
+                                     packages=self.packages, extra=extra,
+                                     metadata=self.metadata, for_series=arrays)
+        except Exception as exc:
+            if domain is None:
+                raise
+            written, error = None, exc
+        else:
+            error = None
+            self.snapshot_files.append(written)
+        if domain is not None:
+            # a divided problem: the series shows every rank's part, each from its file,
+            # and every rank learns of another's failed write
+            parts = domain.comm.allgather(
+                (None if written is None else os.path.abspath(written), lists,
+                 None if error is None else f"{type(error).__name__}: {error}"))
+            bad = [(r, p[2]) for r, p in enumerate(parts) if p[2] is not None]
+            if error is not None:
+                raise error
+            if bad:
+                raise OSError(f"MPI rank {bad[0][0]} failed to write its snapshot: "
+                              f"{bad[0][1]}")
+            lists = [(f"{item[0]} (rank {r})",) + tuple(item[1:4]) + (own,)
+                     for r, (own, ls, _) in enumerate(parts) for item in ls]
         if series and parallel.rank == 0:
             self._write_series(os.path.abspath(written), lists)
         return written
@@ -549,6 +595,9 @@ class Controller:
         except BaseException as exc:
             error = exc
             self.last_error = exc
+            if isinstance(exc, Exception):
+                # a divided problem: the other ranks fail with this one, or the job ends
+                fail_together(self.db, exc)
             raise
         finally:
             elapsed = _time.perf_counter() - start_wall

@@ -244,6 +244,13 @@ class Boundary:
     #: ``allowGhostCulling``); the integrators cull only when every boundary allows it,
     #: and a boundary not derived from this class (without the attribute) does not
     allow_ghost_culling = True
+    #: whether the boundary works on a problem divided between MPI ranks
+    #: (:func:`spheral.parallel.distribute`): it finds its nodes from the positions at
+    #: each step, and a subclass that selects control nodes gets the band of the whole
+    #: problem from :meth:`_band`, which every rank must call for every node list (a
+    #: collective call there). A boundary that keeps node indices of the set-up, which a
+    #: division renumbers, sets False; the integrators refuse to step it divided
+    allow_division = True
 
     def __init__(self):
         self._sets = {}

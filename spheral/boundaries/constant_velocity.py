@@ -33,6 +33,9 @@ class ConstantVelocityBoundary(Boundary):
     >>> piston = sph.ConstantVelocityBoundary(nodes, [0, 1, 2])   # doctest: +SKIP
     """
 
+    #: it keeps the set-up's node indices, which a division between MPI ranks renumbers
+    allow_division = False
+
     def __init__(self, node_list, nodes):
         super().__init__()
         idx = np.asarray(nodes, dtype=np.int64).reshape(-1)

@@ -28,9 +28,9 @@ it holds no ghost would leave its peers waiting).
 import numpy as np
 
 from ..errors import ParallelError
-from .base import GHOST_EPOCH, _set_domain_boundary, domain_boundary, support_radius
+from .base import GHOST_EPOCH, domain_boundary, support_radius
 
-__all__ = ["DistributedBoundary", "domain_boundary"]
+__all__ = ["DistributedBoundary", "domain_boundary", "fail_together"]
 
 _TAG = 7_101
 
@@ -58,9 +58,12 @@ class DistributedBoundary:
 
     #: culling would drop rows a peer sends to, and the exchange counts would differ
     allow_ghost_culling = False
+    allow_division = True
 
     def __init__(self, comm):
         self._comm = comm
+        # failures agree on a communicator of their own, whose calls match no other
+        self._failures = comm.Dup()
         self._sets = {}
         self._physical = ()
 
@@ -157,7 +160,8 @@ class DistributedBoundary:
     def ghost_walls(self, node_list):
         """For each ghost received on ``node_list``: the bit mask of the physical
         boundaries (bit k: :attr:`physical_boundaries` [k]) its sending rank made it
-        through, 0 for another rank's internal node, -1 where unknown."""
+        through, 0 for another rank's internal node (or for any row, when the sending
+        rank was given no physical boundaries: outside an integrator), -1 where unknown."""
         s = self._sets.get(getattr(node_list, "name", node_list))
         return np.empty(0, dtype=np.int64) if s is None else s.masks.copy()
 
@@ -340,6 +344,47 @@ def _within_reach(x, R, theirs, grid):
         pick = rows[m_row[rows] == m]
         send[pick] |= near[tuple(at[pick].T)].astype(bool)
     return send.nonzero()[0].astype(np.int64)
+
+
+#: Seconds a rank that failed waits for the others to fail with it (they do when the
+#: failure was agreed: a failed update or dt selection). A failure the others cannot know
+#: of (a restart file that one rank cannot write) leaves them waiting in an exchange; past
+#: this wait the failing rank ends the whole MPI job with its error instead.
+FAILURE_WAIT_SECONDS = 60.0
+
+
+def fail_together(db, error):
+    """On a problem divided between MPI ranks, called by a rank whose step or run failed
+    with ``error``, once per failure: returns when every rank has failed too, and ends the
+    MPI job with ``error`` after :data:`FAILURE_WAIT_SECONDS` otherwise. A no-op on an
+    undivided problem, or when this failure was met already."""
+    domain = domain_boundary(db)
+    if domain is None or getattr(error, "_spheral_failed_together", False):
+        return
+    try:
+        error._spheral_failed_together = True
+    except AttributeError:
+        pass
+    wait_or_abort(domain._failures, domain._failures.Ibarrier(), error)
+
+
+def wait_or_abort(comm, request, error):
+    """Wait for ``request``; after :data:`FAILURE_WAIT_SECONDS` end the MPI job, saying
+    ``error``."""
+    import sys
+    import time
+
+    deadline = time.perf_counter() + FAILURE_WAIT_SECONDS
+    while not request.Test():
+        if time.perf_counter() > deadline:
+            sys.stderr.write(
+                f"spheral: MPI rank {comm.Get_rank()} failed ({type(error).__name__}: "
+                f"{error}) while the other ranks did not reach the point where they learn of "
+                f"it within {FAILURE_WAIT_SECONDS:g} s (they wait in an exchange); ending the "
+                "MPI job\n")
+            sys.stderr.flush()
+            comm.Abort(1)
+        time.sleep(1e-4)
 
 
 def _min_op():

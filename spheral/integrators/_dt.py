@@ -112,8 +112,11 @@ class DtSelection:
              f"{type(failure).__name__}: {failure}"))
         failed = [r for r, v in enumerate(votes) if v[3] is not None]
         if failed:
-            if failure is not None:
+            if isinstance(failure, TimeStepError):
                 raise failure
+            if failure is not None:     # the same kind of failure on every rank
+                raise TimeStepError(f"{self.name}: the dt selection failed: "
+                                    f"{votes[parallel.rank][3]}") from failure
             raise TimeStepError(f"{self.name}: the dt selection failed on MPI rank "
                                 f"{failed[0]}: {votes[failed[0]][3]}")
         rank = min(range(len(votes)), key=lambda r: (votes[r][0], r))

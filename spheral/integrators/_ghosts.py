@@ -23,7 +23,7 @@ import time
 from ..boundaries._plan import refresh_fields
 from ..boundaries.base import Boundary
 from ..boundaries.distributed import DistributedBoundary, domain_boundary
-from ..errors import PhysicsError
+from ..errors import BoundaryError, PhysicsError
 from ..field import Field
 from ..field_names import HydroFieldNames as HFN
 from ._hooks import eos_floor
@@ -103,6 +103,12 @@ class GhostsAndConnectivity:
                     p.append_boundary(domain)
         self._boundaries = tuple(self.unique_boundary_conditions(domain))
         if domain is not None:
+            for b in self._boundaries:
+                if not getattr(b, "allow_division", False):
+                    raise BoundaryError(
+                        f"boundary {type(b).__name__} does not allow a problem divided "
+                        "between MPI ranks (allow_division = False: it keeps node indices "
+                        "of the set-up, which the division renumbers); run undivided")
             domain.set_physical_boundaries(self._boundaries)
         # the packages that keep data between calls outside the State (Physics.save_cache)
         self._cached_packages = tuple(

@@ -7,13 +7,12 @@ combined stage helpers and restore points built on them. Each hook records which
 it is running (for error messages) and adds its wall time to ``stats["phase_seconds"]``.
 """
 
-import sys
 import time
 
 import numpy as np
 
-from .. import parallel
 from .._kernels import _policy_ops as _ops
+from ..boundaries.distributed import wait_or_abort
 from ..errors import DomainError, NonFiniteError, PhysicsError
 from ..field import Field
 from ..field_names import KEY_SEPARATOR
@@ -42,36 +41,20 @@ def _domain_error(field, nl, lo, hi, wanted):
         f"{bad[:8].tolist()}, values {v[bad[:4]].tolist()}")
 
 
-#: Seconds a rank whose update failed waits for the others to learn of it. A failure inside
-#: an update can come before a ghost exchange that the other ranks are then waiting in;
-#: past this wait the failing rank ends the whole MPI job with its error instead of
-#: leaving every rank waiting for ever.
-FAILURE_WAIT_SECONDS = 60.0
-
-
-def _agree(code, failure):
-    """The largest ``code`` over the ranks (a non-blocking reduction that a failed rank
-    gives up on after :data:`FAILURE_WAIT_SECONDS`, aborting the job with its error)."""
-    comm = parallel.comm
-    send = np.array([code], dtype=np.int64)
-    out = np.zeros(1, dtype=np.int64)
+def _agree(domain, code, failure):
+    """The largest ``code`` over the ranks of a divided problem: a non-blocking reduction,
+    which a failed rank gives up on after the failure wait, ending the job with its error
+    (:func:`spheral.boundaries.distributed.wait_or_abort`)."""
     from mpi4py import MPI
 
+    comm = domain.comm
+    send = np.array([code], dtype=np.int64)
+    out = np.zeros(1, dtype=np.int64)
     req = comm.Iallreduce(send, out, op=MPI.MAX)
     if failure is None:
         req.Wait()
-        return int(out[0])
-    deadline = _perf() + FAILURE_WAIT_SECONDS
-    while not req.Test():
-        if _perf() > deadline:
-            sys.stderr.write(
-                f"spheral: MPI rank {comm.Get_rank()}: the update failed ({failure}) while "
-                f"the other ranks did not reach the point where they learn of it within "
-                f"{FAILURE_WAIT_SECONDS:g} s (they wait in a ghost exchange); ending the "
-                "MPI job\n")
-            sys.stderr.flush()
-            comm.Abort(1)
-        time.sleep(1e-4)
+    else:
+        wait_or_abort(comm, req, failure)
     return int(out[0])
 
 
@@ -161,14 +144,20 @@ class PackageHooks:
                 self._check_domain(state)
         except Exception as exc:
             failure = exc
-        code = _agree(0 if failure is None else 1 if isinstance(failure, DomainError) else
-                      2 if isinstance(failure, NonFiniteError) else 3, failure)
-        if failure is None and code:
-            # a failed try (retried) for a value out of range, else a failed step
-            cls = {1: DomainError, 2: NonFiniteError}.get(code, PhysicsError)
-            failure = cls(f"the update of another MPI rank failed ({cls.__name__})")
-        if failure is not None:
+        mine = (0 if failure is None else 1 if isinstance(failure, DomainError) else
+                2 if isinstance(failure, NonFiniteError) else 3)
+        code = _agree(self._domain, mine, failure)
+        if not code:
+            return
+        # every rank acts on the worst failure: a value out of range (a failed try, retried),
+        # NaN (retried unless retry_nonfinite is off), or any other (a failed step)
+        said = self._domain.comm.allgather(
+            (mine, None if failure is None else f"{type(failure).__name__}: {failure}"))
+        if mine == code:
             raise failure
+        rank = next(r for r, (m, _) in enumerate(said) if m == code)
+        cls = {1: DomainError, 2: NonFiniteError}.get(code, PhysicsError)
+        raise cls(f"the update failed on MPI rank {rank}: {said[rank][1]}")
 
     def _check_domain(self, state):
         """Hold the density and thermal energy of every fluid node list to the equation of

@@ -29,9 +29,10 @@ import time
 import warnings
 
 from .. import parallel
-from ..boundaries.distributed import domain_boundary
+from ..boundaries.distributed import domain_boundary, fail_together
 from ..database import DataBase
-from ..errors import DomainError, NonFiniteError, StepFailedError, ValidationError
+from ..errors import (DomainError, InitialStateError, NonFiniteError, StepFailedError,
+                      ValidationError)
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
 from ._dt import DtSelection
@@ -463,7 +464,7 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         start = _perf()
         max_time = self._check_max_time(max_time)
         if not self._initial_checked:
-            check_initial_state(self.db, self.boundaries)
+            self._check_initial_state()
             self._initial_checked = True
         self._max_time = max_time
         self._check_vote = None
@@ -484,10 +485,12 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
             self._restore_clock(clock, multiplier=True)
             self._end_step()
             self.stats["seconds"] += _perf() - start
-            raise StepFailedError(
+            error = StepFailedError(
                 f"{self.name}: step {clock[1]} from t={clock[0]!r} failed {MAX_TRIES} tries "
                 f"({self._failure_reason()}); the state was restored to the beginning of the "
-                "step") from self._failure_cause
+                "step")
+            fail_together(self.db, error)
+            raise error from self._failure_cause
         self._after_success()
         self._end_step()
         self.stats["steps"] += 1
@@ -525,6 +528,25 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         self.stats["snapshots"] += 1
         ps["snapshot"] += _perf() - t0
         return state, derivs
+
+    def _check_initial_state(self):
+        # on a divided problem every rank learns of another's refusal (its nodes are its own)
+        error = None
+        try:
+            check_initial_state(self.db, self.boundaries)
+        except Exception as exc:
+            if domain_boundary(self.db) is None:
+                raise
+            error = exc
+        if domain_boundary(self.db) is not None:
+            said = domain_boundary(self.db).comm.allgather(
+                None if error is None else f"{type(error).__name__}: {error}")
+            if error is not None:
+                raise error
+            bad = [(r, w) for r, w in enumerate(said) if w is not None]
+            if bad:
+                raise InitialStateError(f"the initial state of MPI rank {bad[0][0]} is "
+                                        f"refused: {bad[0][1]}")
 
     def _redistribute(self):
         """Divide the nodes between the MPI ranks again as they now lie
@@ -609,9 +631,11 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
         restored = ("the state was restored to the beginning of the step"
                     if restore_error is None else
                     f"restoring the beginning state also failed ({restore_error!r})")
-        raise StepFailedError(
+        error = StepFailedError(
             f"{self.name}: step {clock[1]} from t={clock[0]!r} failed{where}: "
-            f"{type(exc).__name__}: {exc}; {restored}") from exc
+            f"{type(exc).__name__}: {exc}; {restored}")
+        fail_together(self.db, error)        # the other ranks of a divided problem
+        raise error from exc
 
     def _step(self, max_time, state, derivs):
         """Take one try of the concrete method; return False to reject it.

@@ -258,13 +258,13 @@ FAILED_TRY = textwrap.dedent("""
     import sys
     from spheral import parallel
     from spheral.errors import DomainError
-    from spheral.integrators import _hooks
+    from spheral.boundaries import distributed
     from spheral.integrators.base import Integrator
     from spheral.scenes import load
     from spheral.state import State
 
     inside = sys.argv[1] == "inside"
-    _hooks.FAILURE_WAIT_SECONDS = 3.0
+    distributed.FAILURE_WAIT_SECONDS = 3.0
     calls = [0]
 
     def planted(real):
@@ -383,9 +383,14 @@ def test_a_package_that_may_read_every_node_is_refused_on_a_divided_problem():
 LOCAL_FAILURE = textwrap.dedent("""
     import sys
     from spheral import parallel
+    from spheral.boundaries import distributed
     from spheral.cli import main
+    from spheral.physics.hydro import SPH
     from spheral.physics.viscosity import MonaghanGingoldViscosity as Q
+    import spheral.io.snapshot
     import spheral.plotting
+
+    distributed.FAILURE_WAIT_SECONDS = 3.0
 
     calls, real = [0], Q.dt
 
@@ -397,22 +402,106 @@ LOCAL_FAILURE = textwrap.dedent("""
     def full_disk(*args, **kwargs):
         raise OSError("disk full (planted)")
 
-    if sys.argv[1] == "dt":
+    real_snapshot, real_evaluate = spheral.io.snapshot.write_snapshot, SPH.evaluate_derivatives
+
+    def snapshot(*args, **kwargs):
+        if parallel.rank == 1:
+            raise OSError("disk full (planted)")
+        return real_snapshot(*args, **kwargs)
+
+    def evaluate(self, *args, **kwargs):
+        calls[0] += 1
+        if parallel.rank == 1 and calls[0] == 5:
+            raise ValueError("planted in evaluate_derivatives")
+        return real_evaluate(self, *args, **kwargs)
+
+    what, flags = sys.argv[1], []
+    if what == "dt":
         Q.dt = dt
-    else:
+    elif what == "plot":
         spheral.plotting.plot_profiles = full_disk
+    elif what == "snapshot":
+        spheral.io.snapshot.write_snapshot = snapshot
+        flags = ["--snapshot-every", "5"]
+    else:
+        SPH.evaluate_derivatives = evaluate
     raise SystemExit(main(["run", "sod", "--set", "n=50", "--out", sys.argv[2],
-                           "--no-progress"]))
+                           "--no-progress", *flags]))
 """)
 
 
 @pytest.mark.parametrize("what,said", [("dt", "planted blow-up"),
-                                       ("plot", "disk full (planted)")])
+                                       ("plot", "disk full (planted)"),
+                                       ("snapshot", "disk full (planted)")])
 def test_a_failure_on_one_rank_fails_the_run_on_every_rank(tmp_path, what, said):
     out = run(launcher(2), False, LOCAL_FAILURE, [what, tmp_path], timeout=120)
     assert out.returncode != 0 and said in out.stderr
     s = _summary(tmp_path)
     assert s["status"] == "failed" and said in s["error"]
+
+
+def test_a_failure_no_other_rank_can_learn_of_ends_the_job_with_its_error(tmp_path):
+    """An exception in one rank's derivatives leaves the others in the ghost exchange that
+    follows: the failing rank ends the job, saying why, instead of all waiting for ever."""
+    out = run(launcher(2), False, LOCAL_FAILURE, ["derivatives", tmp_path], timeout=120)
+    assert out.returncode != 0
+    assert "planted in evaluate_derivatives" in out.stderr
+    assert "ending the MPI job" in out.stderr
+
+
+# a piston (node indices of the set-up) and mixed failures in one update (a value out of
+# range on rank 0, another error on rank 1): refused by name / failed on every rank alike
+REFUSED = textwrap.dedent("""
+    import sys
+    import numpy as np
+    import spheral as sph
+    from spheral import parallel
+    from spheral.errors import DomainError
+    from spheral.integrators.base import Integrator
+    from spheral.scenes import load
+
+    p = load("sod", n=50).build()
+    if sys.argv[1] == "piston":
+        nl = p.db.node_lists[0]
+        left = np.argsort(nl.position.values[:, 0])[:3]
+        p.integrator.packages[0].append_boundary(sph.ConstantVelocityBoundary(nl, left))
+    else:
+        real, calls = Integrator._check_domain, [0]
+
+        def check(self, state):
+            calls[0] += 1
+            if calls[0] == 2:
+                raise (DomainError("planted on rank 0") if parallel.rank == 0
+                       else ValueError("planted on rank 1"))
+            return real(self, state)
+
+        Integrator._check_domain = check
+    parallel.distribute(p.db)
+    try:
+        p.integrator.step(p.goal_time)
+        p.integrator.step(p.goal_time)
+        result = "stepped"
+    except sph.StepFailedError as exc:
+        result = type(exc.__cause__).__name__ + ": " + str(exc.__cause__)
+    lines = parallel.comm.gather(f"RESULT {parallel.rank} {result}", root=0)
+    if parallel.rank == 0:
+        print("\\n".join(lines), flush=True)
+""")
+
+
+def test_a_boundary_that_keeps_node_indices_is_refused_on_a_divided_problem():
+    lines = [ln for ln in stdout(launcher(2), False, REFUSED, ["piston"]).splitlines()
+             if ln.startswith("RESULT")]
+    assert len(lines) == 2
+    assert all("ConstantVelocityBoundary does not allow" in ln for ln in lines)
+
+
+def test_failures_of_different_kinds_in_one_update_fail_the_step_on_every_rank():
+    lines = [ln for ln in stdout(launcher(2), False, REFUSED, ["mixed"]).splitlines()
+             if ln.startswith("RESULT")]
+    assert len(lines) == 2
+    assert lines[0].startswith("RESULT 0 PhysicsError: the update failed on MPI rank 1")
+    assert lines[1] == "RESULT 1 ValueError: planted on rank 1"
 
 
 # two fluid node lists of different resolution side by side in a box of four walls: pairs
@@ -479,3 +568,35 @@ def test_two_node_lists_in_a_walled_box_give_the_serial_result(tmp_path, walls, 
     assert float(b["energy"]) == pytest.approx(float(a["energy"]), rel=1e-12, abs=0.0)
     for k in a.files:
         assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), k
+
+
+# distribute() between two steps by uneven weights, on 3 ranks: CheapSynchronousRK2's
+# stored derivatives belong to the old division, so every rank evaluates afresh (a rank
+# whose node count happened to stay the same used to recall, and the others waited)
+BETWEEN_STEPS = textwrap.dedent("""
+    import numpy as np
+    from spheral import parallel
+    from spheral.scenes import load
+
+    p = load("noh", geometry="cylindrical", n=12).build()
+    parallel.distribute(p.db)
+    for _ in range(3):
+        p.integrator.step(p.goal_time)
+    n = int(parallel.allreduce_sum(p.db.n_internal))
+    w = np.ones(n)
+    w[: n // 6] = 2.0
+    w[n // 6: n // 3] = 0.0
+    parallel.distribute(p.db, weights={"gas": w})
+    evaluations = p.integrator.stats["derivative_evaluations"]
+    p.integrator.step(p.goal_time)
+    fresh = p.integrator.stats["derivative_evaluations"] - evaluations
+    lines = parallel.comm.gather(f"RESULT {p.integrator.current_cycle} {fresh}", root=0)
+    if parallel.rank == 0:
+        print("\\n".join(lines), flush=True)
+""")
+
+
+def test_a_division_between_steps_makes_every_rank_evaluate_afresh():
+    lines = [ln for ln in stdout(launcher(3), False, BETWEEN_STEPS, timeout=120).splitlines()
+             if ln.startswith("RESULT")]
+    assert lines == ["RESULT 4 2"] * 3
