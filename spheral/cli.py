@@ -606,11 +606,10 @@ def _read_on_every_rank(path):
         error = exc if isinstance(exc, RestartError) else RestartError(
             f"restart file {path!r} cannot be read: {type(exc).__name__}: {exc}")
     if parallel.size > 1:
-        said = parallel.comm.allgather(None if error is None else str(error))
-        bad = [(r, w) for r, w in enumerate(said) if w is not None]
-        if bad and error is None:
-            error = RestartError(f"MPI rank {bad[0][0]}: {bad[0][1]}")
-    if error is not None:
+        from .boundaries.distributed import agree
+
+        agree(parallel.comm, error, lambda r, what: RestartError(f"MPI rank {r}: {what}"))
+    elif error is not None:
         raise error
     return restart
 

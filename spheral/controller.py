@@ -16,7 +16,7 @@ import numpy as np
 
 from . import parallel
 from .boundaries import DistributedBoundary, PeriodicBoundary
-from .boundaries.distributed import domain_boundary, fail_together
+from .boundaries.distributed import agree, domain_boundary, fail_together
 from .errors import RestartError, StepFailedError, ValidationError
 from .nodes import FluidNodeList
 
@@ -348,12 +348,9 @@ class Controller:
             error = exc
         if domain_boundary(self.db) is not None:
             # every rank of a divided problem learns of another's refusal
-            said = domain_boundary(self.db).comm.allgather(
-                None if error is None else f"{type(error).__name__}: {error}")
-            bad = [(r, w) for r, w in enumerate(said) if w is not None]
-            if bad and error is None:
-                error = RestartError(f"MPI rank {bad[0][0]} refused the restore: {bad[0][1]}")
-        if error is not None:
+            agree(domain_boundary(self.db).comm, error, lambda r, what: RestartError(
+                f"MPI rank {r} refused the restore: {what}"))
+        elif error is not None:
             raise error
         self._dependencies()
         restart.restore(self.integrator)
@@ -381,13 +378,8 @@ class Controller:
         if domain_boundary(self.db) is not None:
             # every rank of a divided problem writes at the same cycles: they learn of
             # another's failed write here and fail together
-            said = domain_boundary(self.db).comm.allgather(
-                None if error is None else f"{type(error).__name__}: {error}")
-            bad = [(r, w) for r, w in enumerate(said) if w is not None]
-            if error is not None:
-                raise error
-            if bad:
-                raise OSError(f"MPI rank {bad[0][0]} failed to write its file: {bad[0][1]}")
+            agree(domain_boundary(self.db).comm, error, lambda r, what: OSError(
+                f"MPI rank {r} failed to write its file: {what}"))
 
     def write_snapshot(self, path=None, extra=None):
         """Write an HDF5 snapshot of the current fields; returns the path.
@@ -423,17 +415,11 @@ class Controller:
         if domain is not None:
             # a divided problem: the series shows every rank's part, each from its file,
             # and every rank learns of another's failed write
-            parts = domain.comm.allgather(
-                (None if written is None else os.path.abspath(written), lists,
-                 None if error is None else f"{type(error).__name__}: {error}"))
-            bad = [(r, p[2]) for r, p in enumerate(parts) if p[2] is not None]
-            if error is not None:
-                raise error
-            if bad:
-                raise OSError(f"MPI rank {bad[0][0]} failed to write its snapshot: "
-                              f"{bad[0][1]}")
+            agree(domain.comm, error, lambda r, what: OSError(
+                f"MPI rank {r} failed to write its snapshot: {what}"))
+            parts = domain.comm.allgather((os.path.abspath(written), lists))
             lists = [(f"{item[0]} (rank {r})",) + tuple(item[1:4]) + (own,)
-                     for r, (own, ls, _) in enumerate(parts) for item in ls]
+                     for r, (own, ls) in enumerate(parts) for item in ls]
         if series and parallel.rank == 0:
             self._write_series(os.path.abspath(written), lists)
         return written

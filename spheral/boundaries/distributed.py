@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import ParallelError
 from .base import GHOST_EPOCH, domain_boundary, support_radius
 
-__all__ = ["DistributedBoundary", "domain_boundary", "fail_together"]
+__all__ = ["DistributedBoundary", "agree", "domain_boundary", "fail_together"]
 
 _TAG = 7_101
 
@@ -366,6 +366,19 @@ def fail_together(db, error):
     except AttributeError:
         pass
     wait_or_abort(domain._failures, domain._failures.Ibarrier(), error)
+
+
+def agree(comm, error, other):
+    """Every rank learns of another's failure at a point all ranks reach: a collective
+    call. Returns when no rank failed; raises ``error`` on a rank that failed, and
+    ``other(rank, what)`` on the others (``what``: the first failed rank's error, as
+    text)."""
+    said = comm.allgather(None if error is None else f"{type(error).__name__}: {error}")
+    if error is not None:
+        raise error
+    for rank, what in enumerate(said):
+        if what is not None:
+            raise other(rank, what)
 
 
 def wait_or_abort(comm, request, error):

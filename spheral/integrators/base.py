@@ -29,7 +29,7 @@ import time
 import warnings
 
 from .. import parallel
-from ..boundaries.distributed import domain_boundary, fail_together
+from ..boundaries.distributed import agree, domain_boundary, fail_together
 from ..database import DataBase
 from ..errors import (DomainError, InitialStateError, NonFiniteError, StepFailedError,
                       ValidationError)
@@ -539,14 +539,8 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
                 raise
             error = exc
         if domain_boundary(self.db) is not None:
-            said = domain_boundary(self.db).comm.allgather(
-                None if error is None else f"{type(error).__name__}: {error}")
-            if error is not None:
-                raise error
-            bad = [(r, w) for r, w in enumerate(said) if w is not None]
-            if bad:
-                raise InitialStateError(f"the initial state of MPI rank {bad[0][0]} is "
-                                        f"refused: {bad[0][1]}")
+            agree(domain_boundary(self.db).comm, error, lambda r, what: InitialStateError(
+                f"the initial state of MPI rank {r} is refused: {what}"))
 
     def _redistribute(self):
         """Divide the nodes between the MPI ranks again as they now lie
