@@ -31,8 +31,13 @@ import warnings
 from .. import parallel
 from ..boundaries.distributed import agree, domain_boundary, fail_together
 from ..database import DataBase
-from ..errors import (DomainError, InitialStateError, NonFiniteError, StepFailedError,
-                      ValidationError)
+from ..errors import (
+    DomainError,
+    InitialStateError,
+    NonFiniteError,
+    StepFailedError,
+    ValidationError,
+)
 from ..physics.base import Physics, hook_writes_problems
 from ..state import State, StateDerivatives
 from ._dt import DtSelection
