@@ -20,9 +20,14 @@ every pair the neighbour search can make (an SPH pair needs ``|x_i - x_j|`` with
 support of one of the two nodes), also between different node lists.
 
 The exchanges are point-to-point between the ranks that send each other rows, and each
-rank must refresh the same fields in the same order: packages refresh their ghosts through
-their boundary list whatever their own node counts (a rank that skipped a refresh because
-it holds no ghost would leave its peers waiting).
+rank must refresh the same fields in the same order: a package refreshes the ghosts of a
+node list that is ``divided`` even when this rank holds none of them (a rank that skipped
+the refresh would leave its peers waiting).
+
+Failures: :func:`agree` makes every rank learn of another's failure at a point they all
+reach; :func:`fail_together` meets the other ranks after a failed step, on a communicator
+of its own, and ends the MPI job after :data:`FAILURE_WAIT_SECONDS` when they cannot know
+of it.
 """
 
 import numpy as np
