@@ -596,22 +596,19 @@ def _read_on_every_rank(path):
     """This rank's restart file; under MPI every rank learns of another's failure to read
     its own (it would otherwise wait for that rank in the set-up)."""
     from . import parallel
+    from .boundaries.distributed import agreed
     from .errors import RestartError
     from .io.restart import read_restart
 
-    error, restart = None, None
-    try:
-        restart = read_restart(path)
-    except Exception as exc:
-        error = exc if isinstance(exc, RestartError) else RestartError(
-            f"restart file {path!r} cannot be read: {type(exc).__name__}: {exc}")
-    if parallel.size > 1:
-        from .boundaries.distributed import agree
-
-        agree(parallel.comm, error, lambda r, what: RestartError(f"MPI rank {r}: {what}"))
-    elif error is not None:
-        raise error
-    return restart
+    with agreed(parallel.comm if parallel.size > 1 else None,
+                lambda r, what: RestartError(f"MPI rank {r}: {what}")):
+        try:
+            return read_restart(path)
+        except RestartError:
+            raise
+        except Exception as exc:
+            raise RestartError(f"restart file {path!r} cannot be read: "
+                               f"{type(exc).__name__}: {exc}") from exc
 
 
 def _cmd_restart(argv):

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import parallel
 from .boundaries import DistributedBoundary, PeriodicBoundary
-from .boundaries.distributed import agree, domain_boundary, fail_together
+from .boundaries.distributed import agreed, domain_boundary, fail_together
 from .errors import RestartError, StepFailedError, ValidationError
 from .nodes import FluidNodeList
 
@@ -339,19 +339,12 @@ class Controller:
         from .io.restart import read_restart
 
         t0 = _time.perf_counter()
-        error = None
-        try:
+        # every rank of a divided problem learns of another's refusal
+        with agreed(self._domain_comm(), lambda r, what: RestartError(
+                f"MPI rank {r} refused the restore: {what}")):
             restart = read_restart(path)
             self._allocate()
             restart.restore(self.integrator)
-        except Exception as exc:
-            error = exc
-        if domain_boundary(self.db) is not None:
-            # every rank of a divided problem learns of another's refusal
-            agree(domain_boundary(self.db).comm, error, lambda r, what: RestartError(
-                f"MPI rank {r} refused the restore: {what}"))
-        elif error is not None:
-            raise error
         self._dependencies()
         restart.restore(self.integrator)
         self._started = True
@@ -364,22 +357,19 @@ class Controller:
 
     def _maybe_dump(self):
         c = self.cycle
-        error = None
-        try:
-            if (self.restart_step and c % self.restart_step == 0
-                    and c != self._last_restart_cycle):
+        # every rank of a divided problem writes at the same cycles: they learn of another's
+        # failed write here and fail together
+        with agreed(self._domain_comm(), lambda r, what: OSError(
+                f"MPI rank {r} failed to write its file: {what}")):
+            if self.restart_step and c % self.restart_step == 0 and c != self._last_restart_cycle:
                 self.write_restart()
             if self.snapshot_step and c % self.snapshot_step == 0:
                 self.write_snapshot()
-        except Exception as exc:
-            if domain_boundary(self.db) is None:
-                raise
-            error = exc
-        if domain_boundary(self.db) is not None:
-            # every rank of a divided problem writes at the same cycles: they learn of
-            # another's failed write here and fail together
-            agree(domain_boundary(self.db).comm, error, lambda r, what: OSError(
-                f"MPI rank {r} failed to write its file: {what}"))
+
+    def _domain_comm(self):
+        # the communicator of a problem divided between MPI ranks, None when undivided
+        domain = domain_boundary(self.db)
+        return None if domain is None else domain.comm
 
     def write_snapshot(self, path=None, extra=None):
         """Write an HDF5 snapshot of the current fields; returns the path.
@@ -400,24 +390,17 @@ class Controller:
             from .io.xdmf import xdmf_arrays
 
             arrays, lists = xdmf_arrays(self.db)
-        domain = domain_boundary(self.db) if series else None
-        try:
+        comm = self._domain_comm() if series else None
+        # a divided problem: every rank learns of another's failed write, and the series
+        # shows every rank's part, each from its file
+        with agreed(comm, lambda r, what: OSError(
+                f"MPI rank {r} failed to write its snapshot: {what}")):
             written = write_snapshot(path, self.db, time=self.time, cycle=self.cycle,
                                      packages=self.packages, extra=extra,
                                      metadata=self.metadata, for_series=arrays)
-        except Exception as exc:
-            if domain is None:
-                raise
-            written, error = None, exc
-        else:
-            error = None
             self.snapshot_files.append(written)
-        if domain is not None:
-            # a divided problem: the series shows every rank's part, each from its file,
-            # and every rank learns of another's failed write
-            agree(domain.comm, error, lambda r, what: OSError(
-                f"MPI rank {r} failed to write its snapshot: {what}"))
-            parts = domain.comm.allgather((os.path.abspath(written), lists))
+        if comm is not None:
+            parts = comm.allgather((os.path.abspath(written), lists))
             lists = [(f"{item[0]} (rank {r})",) + tuple(item[1:4]) + (own,)
                      for r, (own, ls) in enumerate(parts) for item in ls]
         if series and parallel.rank == 0:

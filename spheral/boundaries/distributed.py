@@ -24,18 +24,20 @@ rank must refresh the same fields in the same order: a package refreshes the gho
 node list that is ``divided`` even when this rank holds none of them (a rank that skipped
 the refresh would leave its peers waiting).
 
-Failures: :func:`agree` makes every rank learn of another's failure at a point they all
-reach; :func:`fail_together` meets the other ranks after a failed step, on a communicator
+Failures: :func:`agree` (and :func:`agreed` around a block) makes every rank learn of
+another's failure at a point they all reach; :func:`fail_together` meets the other ranks after a failed step, on a communicator
 of its own, and ends the MPI job after :data:`FAILURE_WAIT_SECONDS` when they cannot know
 of it.
 """
+
+import contextlib
 
 import numpy as np
 
 from ..errors import ParallelError
 from .base import GHOST_EPOCH, domain_boundary, support_radius
 
-__all__ = ["DistributedBoundary", "agree", "domain_boundary", "fail_together"]
+__all__ = ["DistributedBoundary", "agree", "agreed", "domain_boundary", "fail_together"]
 
 _TAG = 7_101
 
@@ -371,6 +373,22 @@ def fail_together(db, error):
     except AttributeError:
         pass
     wait_or_abort(domain._failures, domain._failures.Ibarrier(), error)
+
+
+@contextlib.contextmanager
+def agreed(comm, other):
+    """Run the block so that every rank learns of another's failure in it (:func:`agree`
+    at its end, a collective call); with ``comm`` None (an undivided problem) the block
+    runs as it is."""
+    if comm is None:
+        yield
+        return
+    error = None
+    try:
+        yield
+    except Exception as exc:
+        error = exc
+    agree(comm, error, other)
 
 
 def agree(comm, error, other):

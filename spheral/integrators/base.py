@@ -29,7 +29,7 @@ import time
 import warnings
 
 from .. import parallel
-from ..boundaries.distributed import agree, domain_boundary, fail_together
+from ..boundaries.distributed import agreed, domain_boundary, fail_together
 from ..database import DataBase
 from ..errors import (
     DomainError,
@@ -536,21 +536,16 @@ class Integrator(PackageHooks, GhostsAndConnectivity, DtSelection):
 
     def _check_initial_state(self):
         # on a divided problem every rank learns of another's refusal (its nodes are its own)
-        error = None
-        try:
+        domain = domain_boundary(self.db)
+        with agreed(None if domain is None else domain.comm, lambda r, what: InitialStateError(
+                f"the initial state of MPI rank {r} is refused: {what}")):
             check_initial_state(self.db, self.boundaries)
-        except Exception as exc:
-            if domain_boundary(self.db) is None:
-                raise
-            error = exc
-        if domain_boundary(self.db) is not None:
-            agree(domain_boundary(self.db).comm, error, lambda r, what: InitialStateError(
-                f"the initial state of MPI rank {r} is refused: {what}"))
 
     def _redistribute(self):
         """Divide the nodes between the MPI ranks again as they now lie
-        (:func:`spheral.parallel.distribute`): what depends on the node order is dropped
-        (:meth:`forget_history`) and the ghosts are made anew."""
+        (:func:`spheral.parallel.distribute`): what the method keeps in node order moves
+        with the nodes (:meth:`_node_arrays`), or is dropped (:meth:`forget_history`) when
+        it cannot, and the ghosts are made anew."""
         t0 = _perf()
         carried = self._node_arrays()
         parallel.distribute(self.db, carry=carried)
