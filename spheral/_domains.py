@@ -240,15 +240,12 @@ def gathered(db, comm):
         every = [(f, np.array(f.all_values)) for f in _attached(nl)]
         saved.append((nl, nl.n_internal, nl.n_ghost, _fields_of(nl), every, nl.global_ids))
     try:
-        for nl, n, _, fields, _, ids in saved:
-            names = sorted(fields)
-            parts = comm.allgather((ids, {k: np.asarray(fields[k].values) for k in names}))
-            all_ids = np.concatenate([p[0] for p in parts])
-            order = np.argsort(all_ids, kind="stable")
+        for nl, _, _, fields, _, _ in saved:
+            all_ids, values = _whole(comm, nl, {})
             nl.resize(all_ids.size)
-            for k in names:
-                fields[k].values[...] = np.concatenate([p[1][k] for p in parts])[order]
-            nl._set_global_ids(all_ids[order])
+            for k, f in fields.items():
+                f.values[...] = values[k]
+            nl._set_global_ids(all_ids)
         yield db
     finally:
         for nl, n, g, _, every, ids in saved:
