@@ -19,7 +19,7 @@ import numpy as np
 from .errors import ParallelError, ValidationError
 from .field_names import HydroFieldNames as HFN
 
-__all__ = ["assign", "distribute", "gathered", "morton_keys"]
+__all__ = ["assign", "distribute", "gathered", "morton_keys", "owners"]
 
 _BITS = {1: 62, 2: 31, 3: 21}
 
@@ -111,6 +111,19 @@ def _whole(comm, nl, extra):
     return ids[order], {k: np.concatenate([p[1][k] for p in parts])[order] for k in names}
 
 
+def owners(pts, w, size):
+    """The rank (int64) of each point ``pts`` (n, dim) when ``size`` ranks take runs of
+    equal work ``w`` (n,) along the Morton curve over the points' bounding box."""
+    keys = morton_keys(pts, pts.min(axis=0), pts.max(axis=0))
+    order = np.argsort(keys, kind="stable")
+    cum = np.cumsum(w[order]) - 0.5 * w[order]
+    total = cum[-1] + 0.5 * w[order][-1] if w.size else 0.0
+    owner = np.empty(pts.shape[0], dtype=np.int64)
+    owner[order] = np.minimum((cum * size / max(total, 1e-300)).astype(np.int64), size - 1) \
+        if total > 0.0 else np.arange(order.size) * size // max(order.size, 1)
+    return owner
+
+
 def distribute(db, comm, weights=None, carry=None):
     """Divide the nodes of ``db`` over the MPI ranks (every node owned by exactly one rank).
 
@@ -157,7 +170,6 @@ def distribute(db, comm, weights=None, carry=None):
     pts = np.concatenate(xs) if xs else np.zeros((0, db.dim or 1))
     if pts.shape[0] == 0:
         raise ValidationError("distribute: the DataBase has no nodes")
-    keys = morton_keys(pts, pts.min(axis=0), pts.max(axis=0))
     w = []
     for nl, (ids, _) in zip(lists, whole):
         wi = np.ones(ids.size) if weights is None or nl.name not in weights else \
@@ -166,13 +178,7 @@ def distribute(db, comm, weights=None, carry=None):
             raise ValidationError(f"distribute: weights of node list {nl.name!r} must be "
                                   f"{ids.size} finite values >= 0")
         w.append(wi)
-    w = np.concatenate(w)
-    order = np.argsort(keys, kind="stable")
-    cum = np.cumsum(w[order]) - 0.5 * w[order]
-    total = cum[-1] + 0.5 * w[order][-1] if w.size else 0.0
-    owner = np.empty(pts.shape[0], dtype=np.int64)
-    owner[order] = np.minimum((cum * size / max(total, 1e-300)).astype(np.int64), size - 1) \
-        if total > 0.0 else np.arange(order.size) * size // max(order.size, 1)
+    owner = owners(pts, np.concatenate(w), size)
     start = 0
     for nl, (ids, values) in zip(lists, whole):
         mine = (owner[start:start + ids.size] == rank).nonzero()[0]

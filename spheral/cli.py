@@ -4,6 +4,7 @@
 
     spheral run SCENE|FILE.toml [scene options] [--goal-time T] [--out DIR] ...
     spheral restart FILE [--goal-time T] [--out DIR] ...
+    spheral redivide FILE --ranks K [--out OUT]
     spheral scenes [-v]
     spheral plugins [--group GROUP]
     spheral bench [--quick] [--scenes A,B] [--integrators X,Y] [--n N ...] [--cfl C ...] [--out DIR]
@@ -131,6 +132,19 @@ def _main_parser():
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.add_parser("run", help="run a scene (see `spheral run --help`)", add_help=False)
     sub.add_parser("restart", help="continue a run from a restart file", add_help=False)
+    d = sub.add_parser(
+        "redivide", help="move a restart to another rank count: gather a divided run's "
+                         "files into one serial file, or divide a file between K ranks",
+        description="Rewrites a restart for K MPI ranks: the per-rank files of a divided "
+                    "run are gathered into one serial file (K = 1), and a serial file (or a "
+                    "gathered set) is divided between K ranks as spheral.parallel."
+                    "distribute divides nodes. `mpiexec -n K spheral restart OUT` continues "
+                    "from the result.")
+    d.add_argument("file", metavar="FILE", help="restart file: the logical name of a divided "
+                   "run's set (restart/<scene>_cycleNNNNNN.h5) or a serial file")
+    d.add_argument("--ranks", type=int, required=True, metavar="K", help="rank count to write for")
+    d.add_argument("--out", metavar="OUT", help="logical name of the file(s) to write "
+                   "(default, for K = 1 only: FILE, which no file of a divided run's set uses)")
     s = sub.add_parser("scenes", help="list the available scenes and their options")
     s.add_argument("-v", "--verbose", action="store_true", help="also list each scene's options")
     pl = sub.add_parser("plugins", help="list installed plugins (entry points)")
@@ -211,6 +225,7 @@ def main(argv=None):
         return EXIT_FAILURE
 
 
+
 def _dispatch(argv):
     command = next((a for a in argv if not a.startswith("-")), None)
     if command in ("run", "restart"):
@@ -227,6 +242,8 @@ def _dispatch(argv):
         return EXIT_USAGE
     if args.command == "scenes":
         return _cmd_scenes(args)
+    if args.command == "redivide":
+        return _cmd_redivide(args)
     if args.command == "plugins":
         return _cmd_plugins(args)
     if args.command == "bench":
@@ -635,6 +652,46 @@ def _cmd_restart(argv):
 # ---------------------------------------------------------------------------------------
 # scenes, plugins
 # ---------------------------------------------------------------------------------------
+
+def _cmd_redivide(args):
+    import tempfile
+
+    from . import parallel
+    from .io import gather_restart, rank_path, scatter_restart
+    from .io._gather import logical_path
+    from .io.restart import read_verified
+
+    if parallel.size > 1:
+        raise UsageError("spheral redivide works on files: run it without mpiexec")
+    k, src, out = args.ranks, args.file, args.out
+    if k < 1:
+        raise UsageError(f"--ranks must be at least 1, got {k}")
+    divided = not os.path.exists(src) and os.path.exists(rank_path(src, 0, 2))
+    if not divided:
+        n = int(read_verified(src).attrs.get("n_ranks", 1))
+        if n > 1:
+            raise UsageError(f"{src!r} is one rank's file of a divided run: give the logical "
+                             f"name, {logical_path(src)!r}")
+        if k == 1:
+            raise UsageError(f"{src!r} is a serial restart file already")
+    if out is None:
+        if k > 1:
+            raise UsageError("--out is needed for K > 1 (the files of FILE's own name may "
+                             "be another rank count's)")
+        out = src
+    if not divided:
+        written = scatter_restart(src, k, out)
+    elif k == 1:
+        written = [gather_restart(src, out)]
+    else:
+        with tempfile.TemporaryDirectory(dir=os.path.dirname(os.path.abspath(out))) as tmp:
+            whole = gather_restart(src, os.path.join(tmp, "gathered.h5"))
+            written = scatter_restart(whole, k, out)
+    for f in written:
+        print(f)
+    print(f"continue with: {'mpiexec -n %d ' % k if k > 1 else ''}spheral restart {out}")
+    return EXIT_OK
+
 
 def _cmd_scenes(args):
     from . import scenes

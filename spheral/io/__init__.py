@@ -2,7 +2,8 @@
 
 See :mod:`spheral.io.restart` for the restart file layout and the hooks through which
 packages, policies, integrators and boundaries store their durable data, and
-:mod:`spheral.io.snapshot` for snapshots.
+:mod:`spheral.io.snapshot` for snapshots. :func:`gather_restart` and
+:func:`scatter_restart` move a restart between rank counts.
 """
 
 from .restart import (
@@ -14,6 +15,7 @@ from .restart import (
     restore_restart,
     write_restart,
 )
+from ._gather import gather_restart, scatter_restart
 from .snapshot import read_snapshot, write_snapshot
 
 __all__ = [
@@ -24,6 +26,8 @@ __all__ = [
     "restore_restart",
     "restart_path",
     "rank_path",
+    "gather_restart",
+    "scatter_restart",
     "write_snapshot",
     "read_snapshot",
 ]

@@ -70,7 +70,10 @@ would rebuild ghost nodes and connectivity anyway (every cycle for the default
 ``update_boundary_frequency=1``); :func:`write_restart` warns otherwise.
 
 Under MPI each rank writes and reads its own file, ``<stem>_rank<r><suffix>``
-(:func:`rank_path`).
+(:func:`rank_path`); a divided run's files also hold a group ``domain`` (one int64 dataset of
+global ids per node list). Such a set restores on the same rank count;
+:func:`spheral.io.gather_restart` makes one serial file of it and
+:func:`spheral.io.scatter_restart` divides a serial file between K ranks.
 """
 
 import datetime
@@ -488,9 +491,31 @@ def read_restart(path):
         The file is missing, not HDF5, truncated, corrupted (checksum or digest mismatch),
         not a spheral restart file, of another format version, or for another rank.
     """
+    rank, size = _rank_size()
+    logical, path = path, rank_path(path)
+    if size == 1 and not os.path.exists(path) and os.path.exists(rank_path(logical, 0, 2)):
+        raise RestartError(
+            f"restart file {path!r} does not exist, but {rank_path(logical, 0, 2)!r} does: "
+            "the set of a run divided between MPI ranks; restore it on its rank count, or "
+            "make one serial file of it with spheral.io.gather_restart")
+    tree = read_verified(path)
+    a = tree.attrs
+    frank, fsize = int(to_python(a.get("rank", 0))), int(to_python(a.get("n_ranks", 1)))
+    if (frank, fsize) != (rank, size):
+        raise RestartError(
+            f"restart file {path!r} was written by rank {frank} of {fsize}; this is rank "
+            f"{rank} of {size}" + (
+                " (spheral.io.gather_restart makes one serial file of a divided run's files,"
+                " spheral.io.scatter_restart divides a serial file between K ranks)"
+                if fsize != size else ""))
+    return Restart(path, tree)
+
+
+def read_verified(path):
+    """The tree of the restart file ``path`` (this exact file), its format, version, digest
+    and required parts checked; no check of the rank."""
     import h5py
 
-    path = rank_path(path)
     if not os.path.exists(path):
         raise RestartError(f"restart file {path!r} does not exist")
 
@@ -532,13 +557,7 @@ def read_restart(path):
                 if g not in tree.groups]
     if missing:
         raise RestartError(f"restart file {path!r} lacks {missing}")
-    rank, size = _rank_size()
-    frank, fsize = int(to_python(a.get("rank", 0))), int(to_python(a.get("n_ranks", 1)))
-    if (frank, fsize) != (rank, size):
-        raise RestartError(
-            f"restart file {path!r} was written by rank {frank} of {fsize}; this is rank "
-            f"{rank} of {size}")
-    return Restart(path, tree)
+    return tree
 
 
 def restore_restart(path, integrator):

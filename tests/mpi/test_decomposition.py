@@ -348,6 +348,82 @@ def test_restart_gives_each_rank_the_nodes_of_its_file_whatever_the_division(tmp
         assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), k
 
 
+# a restart moved between rank counts: a 2-rank run's files gathered into one serial file
+# that a serial run continues, and a serial run's file scattered to 2 ranks that continue it
+MOVED = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from spheral import Controller, parallel
+    from spheral.scenes import load
+
+    out, part = sys.argv[1], sys.argv[2]
+    p = load("noh", geometry="cylindrical", n=20).build()
+    if parallel.size > 1:
+        parallel.distribute(p.db)
+    if part == "first":
+        ctrl = Controller(p.integrator, restart_base=out + f"/ranks{parallel.size}",
+                          progress=False, print_stats=False)
+        ctrl.advance(p.goal_time, max_steps=10)
+        ctrl.write_restart()
+        sys.exit(0)
+    ctrl = Controller(p.integrator, progress=False, print_stats=False,
+                      restore=None if part == "serial" else out + "/" + part + ".h5")
+    ctrl.advance(p.goal_time, max_steps=30 if part == "serial" else 20)
+    with parallel.gathered(p.db):
+        nl = p.db.node_lists[0]
+        fields = {k: np.array(getattr(nl, k).values) for k in ("position", "velocity",
+                  "mass_density", "specific_thermal_energy", "H")}
+    if parallel.rank == 0:
+        np.savez(out + "/" + part + ".npz", cycle=p.integrator.current_cycle,
+                 time=p.integrator.current_time, **fields)
+""")
+
+
+def test_a_restart_gathered_from_two_ranks_or_scattered_to_them_continues_the_run(tmp_path):
+    from spheral.io import gather_restart, scatter_restart
+
+    stdout(launcher(None), True, MOVED, [tmp_path, "serial"])
+    stdout(launcher(2), False, MOVED, [tmp_path, "first"])
+    stdout(launcher(None), True, MOVED, [tmp_path, "first"])
+    gather_restart(tmp_path / "ranks2_cycle000010.h5", out=tmp_path / "gathered.h5")
+    scatter_restart(tmp_path / "ranks1_cycle000010.h5", 2, out=tmp_path / "scattered.h5")
+    stdout(launcher(None), True, MOVED, [tmp_path, "gathered"])
+    stdout(launcher(2), False, MOVED, [tmp_path, "scattered"])
+    a = np.load(tmp_path / "serial.npz")
+    for part in ("gathered", "scattered"):
+        b = np.load(tmp_path / f"{part}.npz")
+        assert int(b["cycle"]) == 30 and float(b["time"]) == float(a["time"]), part
+        for k in ("position", "velocity", "mass_density", "specific_thermal_energy", "H"):
+            assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), (part, k)
+
+
+def test_redivide_moves_a_two_rank_runs_restart_to_one_and_to_three_ranks(tmp_path):
+    """``spheral redivide`` gathers the per-rank files into one serial file, or divides them
+    between 3 ranks; ``spheral restart`` of either ends where the uninterrupted serial run
+    ends."""
+    serial, two = tmp_path / "serial", tmp_path / "two"
+    _cli([], "run", "sod", "--set", "n=50", "--out", serial, "--no-plot", "--no-progress")
+    _cli(launcher(2), "run", "sod", "--set", "n=50", "--out", two, "--no-plot",
+         "--no-progress", "--restart-every", "20")
+    logical = two / "restart" / "sod_cycle000020.h5"
+    one = _cli([], "redivide", logical, "--ranks", "1")
+    assert f"spheral restart {logical}" in one and logical.exists()
+    three = tmp_path / "three" / "restart" / "sod_cycle000020.h5"
+    said = _cli([], "redivide", logical, "--ranks", "3", "--out", three)
+    assert "mpiexec -n 3 spheral restart" in said
+    assert sorted(p.name for p in three.parent.iterdir()) == [
+        f"sod_cycle000020_rank000{r}.h5" for r in range(3)]
+    _cli([], "restart", logical, "--out", tmp_path / "again1", "--no-plot", "--no-progress")
+    _cli(launcher(3), "restart", three, "--out", tmp_path / "again3", "--no-plot",
+         "--no-progress")
+    a = _summary(serial)
+    for again in ("again1", "again3"):
+        b = _summary(tmp_path / again)
+        assert b["status"] == "ok" and b["cycle"] == a["cycle"], again
+        for k, v in a["errors"].items():
+            assert b["errors"][k]["L1"] == pytest.approx(v["L1"], rel=1e-8), (again, k)
+
+
 # a package that does not declare its work local (here SPH with the flag taken away) is
 # refused on a divided problem, by name, before the first step runs
 NOT_LOCAL = textwrap.dedent("""
