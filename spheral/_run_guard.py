@@ -92,6 +92,27 @@ def clear_old_run(out, overwrite):
     """Refuse an --out that holds an earlier run's outputs (its restarts could be taken for
     this run's), unless ``overwrite``: then remove them, and any temporary files that a
     killed run left behind, first."""
+    from . import parallel
+
+    if parallel.size > 1:
+        # rank 0 looks and removes; every rank then gives its verdict (the ranks would race
+        # to remove the same files, and one fail on a file another removed)
+        said = None
+        if parallel.rank == 0:
+            try:
+                _clear_old_run(out, overwrite)
+            except UsageError as exc:
+                said = str(exc)
+            except OSError as exc:
+                said = f"--out {out!r}: the earlier run's outputs cannot be removed ({exc})"
+        said = parallel.comm.bcast(said, root=0)
+        if said is not None:
+            raise UsageError(said)
+        return
+    _clear_old_run(out, overwrite)
+
+
+def _clear_old_run(out, overwrite):
     import glob
     import shutil
 

@@ -198,6 +198,7 @@ def main(argv=None):
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    ranks = _failure_comm()
     try:
         return _dispatch(argv)
     except SystemExit as exc:  # argparse: --help, --version, usage errors
@@ -205,6 +206,7 @@ def main(argv=None):
         return code if isinstance(code, int) else (EXIT_OK if code is None else EXIT_USAGE)
     except UsageError as exc:
         print(f"spheral: error: {exc}", file=sys.stderr)
+        _leave_together(ranks, exc)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("spheral: interrupted", file=sys.stderr)
@@ -222,8 +224,29 @@ def main(argv=None):
         if debug:
             traceback.print_exc()
         print(f"spheral: failed: {_one_line(exc)}", file=sys.stderr)
+        _leave_together(ranks, exc)
         return EXIT_FAILURE
 
+
+def _failure_comm():
+    """Under mpiexec, a communicator of its own for the ranks' last meeting after a failure
+    (:func:`_leave_together`); None in a serial process."""
+    from . import parallel
+
+    return parallel.comm.Dup() if parallel.size > 1 else None
+
+
+def _leave_together(comm, error):
+    """A rank that fails leaves when every rank has failed too; when the others do not
+    within :data:`~spheral.boundaries.distributed.FAILURE_WAIT_SECONDS` (they wait in an
+    exchange this rank will never join, or go on alone), it ends the MPI job, which would
+    otherwise hang."""
+    if comm is None:
+        return
+    from .boundaries.distributed import wait_or_abort
+
+    sys.stderr.flush()
+    wait_or_abort(comm, comm.Ibarrier(), error)
 
 
 def _dispatch(argv):

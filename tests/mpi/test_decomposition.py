@@ -424,6 +424,39 @@ def test_redivide_moves_a_two_rank_runs_restart_to_one_and_to_three_ranks(tmp_pa
             assert b["errors"][k]["L1"] == pytest.approx(v["L1"], rel=1e-8), (again, k)
 
 
+def test_overwrite_of_an_earlier_run_on_two_ranks(tmp_path):
+    """The ranks do not race to remove the earlier run's files (rank 0 does)."""
+    out = tmp_path / "run"
+    for extra in ((), ("--overwrite",), ("--overwrite",)):
+        _cli(launcher(2), "run", "sod", "--set", "n=50", "--out", out, "--no-plot",
+             "--no-progress", "--restart-every", "10", *extra)
+    assert _summary(out)["status"] == "ok"
+
+
+# rank 1 fails alone before the problem is divided while rank 0 waits in an exchange
+LONE_FAILURE = textwrap.dedent("""
+    import sys
+    from spheral import cli, parallel
+    from spheral.boundaries import distributed
+
+    distributed.FAILURE_WAIT_SECONDS = 3.0
+
+    def dispatch(argv):
+        if parallel.rank == 1:
+            raise RuntimeError("planted on rank 1")
+        parallel.comm.barrier()
+
+    cli._dispatch = dispatch
+    sys.exit(cli.main(["run", "sod"]))
+""")
+
+
+def test_a_command_that_fails_on_one_rank_ends_the_job_instead_of_hanging():
+    out = run(launcher(2), False, LONE_FAILURE, timeout=120)
+    assert out.returncode != 0
+    assert "planted on rank 1" in out.stderr and "ending the MPI job" in out.stderr
+
+
 # a package that does not declare its work local (here SPH with the flag taken away) is
 # refused on a divided problem, by name, before the first step runs
 NOT_LOCAL = textwrap.dedent("""
