@@ -45,7 +45,7 @@ _TAG = 7_101
 class _Exchange:
     """One node list's sends (rank, rows) and receives (rank, first ghost row, count)."""
 
-    __slots__ = ("count", "first", "masks", "node_list", "recvs", "sends")
+    __slots__ = ("count", "first", "masks", "node_list", "recvs", "sends", "sources")
 
     def __init__(self, node_list, sends, recvs, first, count):
         self.node_list = node_list
@@ -54,6 +54,7 @@ class _Exchange:
         self.first = first
         self.count = count
         self.masks = np.zeros(count, dtype=np.int64)
+        self.sources = np.full(count, -1, dtype=np.int64)
 
 
 class DistributedBoundary:
@@ -143,17 +144,20 @@ class DistributedBoundary:
                     first += int(c)
             nl.set_ghost_count(nl.n_ghost + (first - n_all))
             self._sets[nl.name] = _Exchange(nl, sends[nl.name], recvs, n_all, first - n_all)
-        # positions and H, and which walls each row images through (the compatible
-        # energy's pair split needs it: a pair with a wall ghost of another rank's node
-        # takes the split its image pair would on that rank)
-        masks = self._wall_masks(db)
+        # positions and H; the walls each row images through (the compatible energy's
+        # pair split needs it: a pair with a wall ghost of another rank's node takes the
+        # split its image pair would on that rank); and the global id of the node each row
+        # stands for (ghost_sources)
+        masks, roots = self._wall_masks(db)
         for nl in lists:
             ex = self._sets[nl.name]
-            column = np.zeros((nl.num_nodes, 1))
+            column = np.zeros((nl.num_nodes, 2))
             column[:ex.first, 0] = masks[nl.name][:ex.first]
+            column[:ex.first, 1] = roots[nl.name][:ex.first]
             if ex.sends or ex.recvs:
                 self._exchange_many(ex, [nl.position, nl.H], [column])
             ex.masks = column[ex.first:, 0].astype(np.int64)
+            ex.sources = column[ex.first:, 1].astype(np.int64)
 
     def set_physical_boundaries(self, boundaries):
         """The boundaries applied before this one (the integrators set them at each step),
@@ -172,11 +176,23 @@ class DistributedBoundary:
         s = self._sets.get(getattr(node_list, "name", node_list))
         return np.empty(0, dtype=np.int64) if s is None else s.masks.copy()
 
+    def ghost_sources(self, node_list):
+        """For each ghost received on ``node_list``: the global id of the internal node it
+        stands for (another rank's node, or the node a wall ghost of that rank images),
+        -1 where the sending rank did not know it."""
+        s = self._sets.get(getattr(node_list, "name", node_list))
+        return np.empty(0, dtype=np.int64) if s is None else s.sources.copy()
+
     def _wall_masks(self, db):
         # the mask of every row now on each node list, as in
         # spheral.physics.hydro._image_pairs.ghost_sets (later boundaries image earlier
-        # ghosts); boundaries past the 52nd are not told apart (float-exact masks): -1
-        out = {nl.name: np.zeros(nl.num_nodes, dtype=np.int64) for nl in db.node_lists}
+        # ghosts); boundaries past the 52nd are not told apart (float-exact masks): -1.
+        # And the global id of the internal node each row images (-1 unknown)
+        out, roots = {}, {}
+        for nl in db.node_lists:
+            out[nl.name] = np.zeros(nl.num_nodes, dtype=np.int64)
+            r = roots[nl.name] = np.full(nl.num_nodes, -1, dtype=np.int64)
+            r[:nl.n_internal] = nl.global_ids
         for bit, b in enumerate(self._physical):
             for nl in db.node_lists:
                 if nl not in getattr(b, "node_lists", ()):
@@ -185,7 +201,9 @@ class DistributedBoundary:
                 g = np.asarray(b.ghost_nodes(nl), dtype=np.int64)
                 c = np.asarray(b.control_nodes(nl), dtype=np.int64)
                 m[g] = -1 if bit >= 52 else np.where(m[c] < 0, -1, m[c] | (1 << bit))
-        return out
+                if c.size == g.size:
+                    roots[nl.name][g] = roots[nl.name][c]
+        return out, roots
 
     def update_ghost_nodes(self, db=None):
         """Exchange the ghosts' positions and H."""

@@ -143,8 +143,12 @@ class Physics:
 
         Optional: ``{state key: scipy.sparse matrix}``, for a scalar field, the
         derivatives of this package's rate of the field's internal values by those values
-        (``n_internal`` square). ``BackwardEuler`` sums the packages' matrices per field
-        and preconditions its Krylov solves with the sparse LU of ``I - beta dt J``. The
+        (``n_internal`` square), or by the values of every row of the node list
+        (``n_internal`` by ``num_nodes``: the ghost columns of another MPI rank's nodes
+        then couple the ranks, :meth:`DistributedBoundary.ghost_sources
+        <spheral.boundaries.DistributedBoundary.ghost_sources>`; other ghost columns are
+        not used). ``BackwardEuler`` sums the packages' matrices per field and
+        preconditions its Krylov solves with the sparse LU of ``I - beta dt J``. The
         default offers none (``None``).
         """
         return None

@@ -215,11 +215,12 @@ class HeatConduction(Physics):
         self._last = (e_max, r_max)
 
     def implicit_jacobian(self, db, state, derivs, boundaries=()):
-        """``{"specific thermal energy|<list>": d(rate)/d(eps)}`` over the internal nodes
-        (scipy.sparse CSR, the conductivities held fixed): one pair pass for the pairs'
-        coefficients; a ghost partner stands for the internal node it images through
-        ``boundaries`` (the integrator's, which made the ghosts; this package's own when
-        none are given)."""
+        """``{"specific thermal energy|<list>": d(rate)/d(eps)}``, rows the internal nodes,
+        columns every row of the node list (scipy.sparse CSR, the conductivities held
+        fixed): one pair pass for the pairs' coefficients; a ghost partner stands for the
+        internal node it images through ``boundaries`` (the integrator's, which made the
+        ghosts; this package's own when none are given), so only the ghost columns of
+        another MPI rank's nodes hold values."""
         from scipy import sparse
 
         from .hydro._image_pairs import ghost_sets
@@ -244,8 +245,8 @@ class HeatConduction(Physics):
                                m[pi][own_j] * q[own_j]])
         J = sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
         out = {}
-        for k, (_, nl, s, ni) in zip(keys, lay.segments()):
-            out[k] = J[s:s + ni, s:s + ni]
+        for k, (i, nl, s, ni) in zip(keys, lay.segments()):
+            out[k] = J[s:s + ni, s:lay.offsets[i + 1]]
         return out
 
     def save_cache(self):

@@ -1,4 +1,5 @@
-"""Under mpiexec every rank takes the global minimum dt; implicit solves refuse to run."""
+"""Under mpiexec every rank takes the global minimum dt; BackwardEuler's explicit and
+implicit votes included; CVODE refuses to run."""
 
 import os
 import subprocess
@@ -19,7 +20,7 @@ SCRIPT = textwrap.dedent("""
     sys.path.insert(0, "tests/integrators")
     import spheral as sph
     from spheral import parallel
-    from spheral.integrators import SynchronousRK2, BackwardEuler
+    from spheral.integrators import SynchronousRK2, BackwardEuler, CVODEIntegrator
     from _odes import Decay
 
     nl = sph.NodeList("line", n=2, dim=1)
@@ -28,12 +29,18 @@ SCRIPT = textwrap.dedent("""
     integ = SynchronousRK2(db, [Decay(nl, vote=vote, name=f"rank{parallel.rank}")])
     integ.step(1.0)
     integ.step(1.0)
+    be = BackwardEuler(db, [Decay(nl, vote=vote, name=f"rank{parallel.rank}")],
+                       explicit_startup_cycles=1)
+    be.step(1.0)                                   # explicit start-up
+    be.step(1.0)                                   # implicit, multiplier 1
+    be.step(1.0)                                   # implicit, multiplier 2
     try:
-        BackwardEuler(db, [Decay(nl, vote=vote)]).step(1.0)
-        implicit = "ran"
+        CVODEIntegrator(db, [Decay(nl, vote=vote)]).step(1.0)
+        cvode = "ran"
     except sph.IntegratorError as exc:
-        implicit = "refused" if "MPI" in str(exc) else repr(exc)
-    line = f"{parallel.rank} {integ.last_dt} {integ.current_time} {integ.dt_limiter} {implicit}"
+        cvode = "refused" if "MPI" in str(exc) else repr(exc)
+    line = (f"{parallel.rank} {integ.last_dt} {integ.current_time} {integ.dt_limiter} "
+            f"{be.last_dt} {be.dt_limiter} {be.dt_reason.endswith('(on MPI rank 1)')} {cvode}")
     lines = parallel.comm.gather(line, root=0)   # one writer: no interleaved output
     if parallel.rank == 0:
         print("\\n".join(lines), flush=True)
@@ -49,5 +56,7 @@ def test_dt_is_the_global_minimum_over_ranks():
     assert out.returncode == 0, out.stderr
     lines = sorted(out.stdout.strip().splitlines())
     # rank 0 names the package of the rank that limited the step
-    assert lines == ["0 0.04 0.08 rank1 on MPI rank 1 refused",
-                     "1 0.04 0.08 rank1 refused"]
+    # BackwardEuler: rank 1's vote times the multiplier on both ranks (the limiter is the
+    # package at the limiting rank's place in each rank's list)
+    assert lines == ["0 0.04 0.08 rank1 on MPI rank 1 0.08 rank0 True refused",
+                     "1 0.04 0.08 rank1 0.08 rank1 False refused"]

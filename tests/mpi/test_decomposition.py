@@ -2,8 +2,9 @@
 (:func:`spheral.parallel.distribute`), pairs across ranks go through the
 DistributedBoundary, and the gathered result is the serial run's.
 
-The runs are short (two cores): a whole Sod tube, 40 steps of the 2D Noh quarter disc and
-30 of the 3D Sedov octant, on 2 ranks, and a Sod tube on 3.
+The runs are short (two cores): a whole Sod tube, 40 steps of the 2D Noh quarter disc, 30
+of the 3D Sedov octant and a whole 1D conduction pulse (BackwardEuler), on 2 ranks, and a
+Sod tube on 3.
 """
 
 import json
@@ -52,7 +53,8 @@ RUN = textwrap.dedent("""
                    "momentum": list(map(float, totals["momentum"])), "errors": errors,
                    "owned": owned, "ids": {k: v.tolist() == list(range(v.size))
                                            for k, v in ids.items()},
-                   "redistributions": integ.stats["redistributions"]},
+                   "redistributions": integ.stats["redistributions"],
+                   "evaluations": integ.stats["derivative_evaluations"]},
                   open(out + ".json", "w"))
 """)
 
@@ -60,6 +62,8 @@ CASES = {
     "sod": ("sod", -1, {"n": 100}),
     "noh-2d": ("noh", 40, {"geometry": "cylindrical", "n": 20}),
     "sedov-3d": ("sedov", 30, {"geometry": "spherical", "n": 8}),
+    # BackwardEuler's Newton-Krylov solve over the unknowns of both ranks
+    "conduction": ("conduction", -1, {"n": 100}),
 }
 
 
@@ -73,11 +77,14 @@ def _run(tmp_path, case, ranks, settings=None):
 
 
 @pytest.mark.parametrize("case,ranks", [("sod", 2), ("noh-2d", 2), ("sedov-3d", 2),
-                                        ("sod", 3)])
+                                        ("conduction", 2), ("sod", 3)])
 def test_distributed_run_gives_the_serial_result(tmp_path, case, ranks):
     serial, s_info = _run(tmp_path, case, None)
     dist, d_info = _run(tmp_path, case, ranks)
     assert d_info["cycle"] == s_info["cycle"] and d_info["time"] == s_info["time"]
+    # the same work: the same steps, and for BackwardEuler the serial solve's iterations
+    # (its preconditioner couples the ranks' nodes)
+    assert d_info["evaluations"] == s_info["evaluations"]
     # every rank owned some of the nodes, each node once, in the serial order when gathered
     assert len(d_info["owned"]) == ranks and min(d_info["owned"]) > 0
     assert sum(d_info["owned"]) == sum(s_info["owned"])

@@ -222,6 +222,9 @@ def test_the_jacobian_matches_finite_differences_of_the_rate(dim, walls_elsewher
     e0 = state[key].values[:ni].copy()
     rate(e0)
     J = cond.implicit_jacobian(db, state, derivs, integ._boundaries)[key].toarray()
+    # the ghost columns stand for the internal nodes they image (no other MPI rank here)
+    assert J.shape == (ni, db.fluid_node_lists[0].num_nodes) and not J[:, ni:].any()
+    J = J[:, :ni]
     fd = np.empty((ni, ni))
     for k in range(ni):
         ep, em = e0.copy(), e0.copy()

@@ -6,7 +6,8 @@ import numpy as np
 
 from ...errors import DomainError, NonFiniteError, PhysicsError, ValidationError
 from .._params import Integer, Real, check
-from .base import ImplicitIntegrator, Unevaluable
+from ...boundaries.distributed import agreed
+from .base import ImplicitIntegrator, RankVectors, Unevaluable
 
 __all__ = ["BackwardEuler"]
 
@@ -19,6 +20,23 @@ _PRECONDITIONERS = ("jacobian", "none")
 # finite stand-in for "no relative step tolerance": scipy divides the first (infinite)
 # Newton step by it, and inf/inf would warn
 _BIG = float(np.finfo(np.float64).max)
+
+
+# the fill-reducing ordering of the preconditioner's LU: minimum degree on A^T + A, for the
+# structurally symmetric matrices of pair physics (on the 2D conduction scene at 10^4 nodes
+# the factorization takes 0.49 s against COLAMD's 2.7 s, with 5.2e6 factor entries against
+# 6.7e6)
+_ORDERING = "MMD_AT_PLUS_A"
+
+
+def _min_op():
+    from mpi4py import MPI
+    return MPI.MIN
+
+
+def _max_op():
+    from mpi4py import MPI
+    return MPI.MAX
 
 
 class BackwardEuler(ImplicitIntegrator):
@@ -116,12 +134,18 @@ class BackwardEuler(ImplicitIntegrator):
         pairs = self.independent_policies(state)
         x0 = self.serialize_independent(state, pairs)
         f0 = self.serialize_derivatives(state, derivs0, pairs)
-        self._check_finite(state, pairs, f0)
+        domain = self._domain
+        with agreed(None if domain is None else domain.comm, lambda r, what: NonFiniteError(
+                f"{self.name}: the derivatives on MPI rank {r} are not finite: {what}")):
+            self._check_finite(state, pairs, f0)
+        # a divided problem solves for the unknowns of every rank together
+        ranks = None if domain is None else RankVectors(domain.comm, state, pairs)
+        unknowns = x0.size if ranks is None else ranks.size
         self.current_time = t1
 
         # the Spheral predictor (forward Euler, then Crank-Nicolson) as initial guess
         guess = x0
-        if self.predictor != "none" and x0.size:
+        if self.predictor != "none" and unknowns:
             try:
                 self.update_state(state, derivs0, dt, t, dt)
                 self.after_state_update(t1, dt, state, derivs)
@@ -135,8 +159,8 @@ class BackwardEuler(ImplicitIntegrator):
             except (NonFiniteError, DomainError):  # a bad explicit estimate: start from x0
                 self.restore_state(state, state0)
 
-        if x0.size:
-            if not self._solve(t, dt, state, derivs, pairs, x0, f0, guess):
+        if unknowns:
+            if not self._solve(t, dt, state, derivs, pairs, x0, f0, guess, ranks):
                 return False
         else:  # nothing implicit: the derivatives at the end state close the step
             self.compute_derivatives(t1, dt, state, derivs)
@@ -155,11 +179,17 @@ class BackwardEuler(ImplicitIntegrator):
         self.finish_step(t, dt)
         return True
 
-    def _solve(self, t, dt, state, derivs, pairs, x0, f0, guess):
+    def _solve(self, t, dt, state, derivs, pairs, x0, f0, guess, ranks=None):
         """Solve F(x) = 0; on success the state is at the solution and ``derivs`` holds
-        the derivatives there. Returns False if the solve failed."""
+        the derivatives there. Returns False if the solve failed.
+
+        On a divided problem (``ranks``, a :class:`RankVectors`) the solver runs on every
+        rank over the unknowns of all ranks, and each residual is evaluated on every rank's
+        own nodes and gathered: the same iterates on every rank, the ranks' residual
+        evaluations together."""
         beta = self.beta
         t1 = self.current_time
+        whole = (lambda v: v) if ranks is None else ranks.whole
         # Newton-Krylov on u = (x - x0) / w and G = F / w, both O(1) whatever the units:
         # w = m + atol / rtol per field, so |G_i| <= rtol  <=>  |F_i| <= atol + rtol m
         w = self._weights(state, pairs, x0, dt * f0)
@@ -170,14 +200,20 @@ class BackwardEuler(ImplicitIntegrator):
 
         def evaluate(u):
             r0 = time.perf_counter()
-            x = x0 + w * u
-            f = self.evaluate_candidate(x, t, t1, dt, state, derivs, pairs)
+            x = x0 + w * (u if ranks is None else ranks.mine(u))
+            try:
+                f = self.evaluate_candidate(x, t, t1, dt, state, derivs, pairs)
+            except Unevaluable:
+                if ranks is None:
+                    raise
+                f = np.full(x0.size, np.nan)   # every rank learns of it from the residual
             g = (x - base - dt * beta * f) / w
+            self._last_residual = (g, pairs, state)
+            g = whole(g)
             spent[0] += time.perf_counter() - r0
             if not np.all(np.isfinite(g)):
                 raise Unevaluable("the residual is not finite")
             at["u"] = np.array(u, copy=True)
-            self._last_residual = (g, pairs, state)
             return g
 
         def residual(u):
@@ -187,11 +223,15 @@ class BackwardEuler(ImplicitIntegrator):
         # start from the predictor if its residual beats the beginning state's, which is
         # known exactly (f(x0) = f0): a poor explicit estimate of a stiff step would
         # otherwise send Newton far away
-        u0 = np.zeros_like(x0)
-        g0 = (x0 - base - dt * beta * f0) / w
+        g0 = whole((x0 - base - dt * beta * f0) / w)
+        u0 = np.zeros_like(g0)
         start, g_start = u0, g0
-        if guess is not x0:
-            u_guess = (guess - x0) / w
+        has_guess = guess is not x0
+        if ranks is not None:           # a guess on every rank, or none
+            has_guess = bool(ranks.comm.allreduce(int(has_guess or x0.size == 0),
+                                                  op=_min_op()))
+        if has_guess:
+            u_guess = whole((guess - x0) / w)
             try:
                 g_guess = evaluate(u_guess)
             except Unevaluable:
@@ -215,7 +255,9 @@ class BackwardEuler(ImplicitIntegrator):
 
         # the preconditioner of the Krylov solves, applied once per Krylov iteration (which
         # it counts): a solve with I - beta dt J of the packages' implicit_jacobian, or 1
-        solve = (self._preconditioner(state, derivs, pairs, beta * dt)
+        # (a divided problem: the matrix of the whole problem on every rank, over the
+        # whole vectors)
+        solve = (self._preconditioner(state, derivs, pairs, beta * dt, ranks)
                  if self.preconditioner == "jacobian" else None)
 
         def precondition(v):
@@ -223,7 +265,7 @@ class BackwardEuler(ImplicitIntegrator):
             return v if solve is None else solve(np.asarray(v, dtype=np.float64).reshape(-1))
 
         from scipy.sparse.linalg import LinearOperator
-        M = LinearOperator((x0.size, x0.size), matvec=precondition, dtype=np.float64)
+        M = LinearOperator((u0.size, u0.size), matvec=precondition, dtype=np.float64)
 
         try:
             with np.errstate(all="ignore"):
@@ -240,7 +282,7 @@ class BackwardEuler(ImplicitIntegrator):
             return False
         finally:
             self.stats["phase_seconds"]["solver"] += time.perf_counter() - s0 - spent[0]
-        u = np.asarray(u, dtype=np.float64).reshape(x0.shape)
+        u = np.asarray(u, dtype=np.float64).reshape(u0.shape)
         if at["u"] is None or not np.array_equal(at["u"], u):
             try:
                 evaluate(u)  # the state and derivatives at the solution itself
@@ -248,11 +290,16 @@ class BackwardEuler(ImplicitIntegrator):
                 return False
         return True
 
-    def _preconditioner(self, state, derivs, pairs, bdt):
+    def _preconditioner(self, state, derivs, pairs, bdt, ranks=None):
         """A solve with ``I - bdt J`` over the serialized unknowns (sparse LU), ``J`` the
         sum of the packages' ``implicit_jacobian`` blocks (the identity for the fields no
         package offers one for), or None when none is offered. The unknowns and the
-        residual share the scaling w of one field, which a block within it leaves as is."""
+        residual share the scaling w of one field, which a block within it leaves as is.
+
+        On a divided problem (``ranks``) every rank gives its rows, with the columns of
+        other ranks' nodes where a block has them (ghost columns, by
+        ``DistributedBoundary.ghost_sources``), and factors the whole problem's matrix: the
+        solve is over whole vectors, the serial one but for round-off."""
         from scipy import sparse
         from scipy.sparse.linalg import splu
 
@@ -261,18 +308,73 @@ class BackwardEuler(ImplicitIntegrator):
             jac = p.implicit_jacobian(self.db, state, derivs, self._boundaries)
             for key, Jk in (jac or {}).items():
                 blocks[key] = Jk if key not in blocks else blocks[key] + Jk
+        if ranks is not None:
+            return self._whole_preconditioner(state, pairs, bdt, ranks, blocks)
         if not blocks:
             return None
         parts = []
         for key, pol in pairs:
             n = pol.serial_size(key, state)
             Jk = blocks.get(key)
+            if Jk is not None and Jk.shape[0] == n and Jk.shape[1] > n:
+                Jk = Jk[:, :n]          # the internal columns (no other rank's nodes)
             eye = sparse.identity(n, format="csc")
             parts.append(eye if Jk is None or Jk.shape != (n, n) else eye - bdt * Jk)
         A = sparse.block_diag(parts, format="csc")
         try:
-            return splu(A).solve
+            return splu(A, permc_spec=_ORDERING).solve
         except RuntimeError:         # singular: no preconditioner for this solve
+            return None
+
+    def _whole_preconditioner(self, state, pairs, bdt, ranks, blocks):
+        from scipy import sparse
+        from scipy.sparse.linalg import splu
+
+        if not ranks.comm.allreduce(int(bool(blocks)), op=_max_op()):
+            return None
+        domain = self._domain
+        rows, cols, vals = [], [], []
+        at = 0
+        for k, (key, pol) in enumerate(pairs):
+            n = pol.serial_size(key, state)
+            mine = ranks.index[at:at + n]
+            at += n
+            rows.append(mine)
+            cols.append(mine)
+            vals.append(np.ones(n))
+            Jk = blocks.get(key)
+            if Jk is None or Jk.shape[0] != n:
+                continue
+            nl = state[key].node_list
+            comps = n // nl.n_internal if nl.n_internal else 1
+            if Jk.shape[1] == n:
+                place = mine                             # this rank's nodes only
+            elif Jk.shape[1] == nl.num_nodes * comps:
+                gids = np.full(nl.num_nodes, -1, dtype=np.int64)
+                gids[:nl.n_internal] = nl.global_ids
+                g = domain.ghost_nodes(nl)
+                gids[g] = domain.ghost_sources(nl)
+                known = gids >= 0
+                place = np.full((nl.num_nodes, comps), -1, dtype=np.int64)
+                place[known] = ranks.column_of(k, gids[known])
+                place = place.reshape(-1)
+            else:
+                continue
+            J = Jk.tocoo()
+            c = place[J.col]
+            keep = c >= 0
+            rows.append(mine[J.row[keep]])
+            cols.append(c[keep])
+            vals.append(-bdt * J.data[keep])
+        mine = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        every = ranks.comm.allgather(mine)
+        A = sparse.csc_matrix((np.concatenate([e[2] for e in every]),
+                               (np.concatenate([e[0] for e in every]),
+                                np.concatenate([e[1] for e in every]))),
+                              shape=(ranks.size, ranks.size))
+        try:
+            return splu(A, permc_spec=_ORDERING).solve
+        except RuntimeError:         # singular (on every rank alike)
             return None
 
     def _residual_report(self):

@@ -13,12 +13,13 @@ import math
 import numpy as np
 
 from ... import parallel
-from ...errors import DomainError, IntegratorError, NonFiniteError, ValidationError
+from ...errors import (DomainError, IntegratorError, NonFiniteError, TimeStepError,
+                       ValidationError)
 from ..base import Integrator
 from .._params import Integer, Real, check
 from ..synchronous_rk2 import SynchronousRK2
 
-__all__ = ["ImplicitIntegrator", "DT_LAWS"]
+__all__ = ["ImplicitIntegrator", "DT_LAWS", "RankVectors"]
 
 
 class Unevaluable(Exception):
@@ -27,6 +28,79 @@ class Unevaluable(Exception):
 
 class _ExplicitNotAdmissible(Exception):
     """The explicit start-up step would be shorter than dt_min: take the implicit one."""
+
+
+class RankVectors:
+    """The unknowns of a solve on a problem divided between MPI ranks as one vector that
+    every rank holds whole, in the serial layout: each field's segment over all the nodes
+    of its node list in global-id order. A solver run alike on every rank then takes the
+    same decisions on every rank (and those of the serial solve, but for round-off), each
+    residual is evaluated on the ranks' own nodes (together: the ghost exchanges) and
+    gathered, and the vector algebra needs no reductions of its own.
+
+    ``index`` maps this rank's serialized values to their places in the whole vector;
+    :meth:`column_of` gives the place of a value of any node by global id (the columns of
+    a Jacobian that couples to other ranks' nodes).
+    """
+
+    def __init__(self, comm, state, pairs):
+        self.comm = comm
+        sizes, lists = [], []
+        for key, p in pairs:
+            nl = getattr(state[key], "node_list", None)
+            if nl is None:
+                raise IntegratorError(
+                    f"an implicit solve on a divided problem needs Field keys for its "
+                    f"unknowns; {key!r} is not one")
+            sizes.append((p.serial_size(key, state), nl.n_internal))
+            lists.append(nl)
+        every = comm.allgather((sizes, [np.asarray(nl.global_ids) for nl in lists]))
+        self._ids, self._comps, self._start = [], [], []
+        start, pieces = 0, []
+        for k, nl in enumerate(lists):
+            n_all = sum(r[0][k][0] for r in every)
+            ni_all = sum(r[0][k][1] for r in every)
+            comps = n_all // ni_all if ni_all else 0
+            if comps * ni_all != n_all or any(r[0][k][0] != comps * r[0][k][1]
+                                              for r in every):
+                raise IntegratorError(
+                    f"an implicit solve on a divided problem needs a whole number of values "
+                    f"per node for {pairs[k][0]!r}")
+            ids = np.sort(np.concatenate([r[1][k] for r in every]))
+            self._ids.append(ids)
+            self._comps.append(comps)
+            self._start.append(start)
+            pos = np.searchsorted(ids, np.asarray(nl.global_ids))
+            pieces.append((start + pos[:, None] * comps + np.arange(comps)).reshape(-1))
+            start += n_all
+        self.size = start
+        self.index = (np.concatenate(pieces) if pieces else np.zeros(0)).astype(np.int64)
+        self._counts = np.array(comm.allgather(self.index.size), dtype=np.int64)
+        self._every = np.empty(self.size, dtype=np.int64)
+        comm.Allgatherv(self.index, [self._every, self._counts])
+
+    def column_of(self, k, gids):
+        """The places in the whole vector of the values of segment ``k`` (``pairs[k]``) at
+        the nodes of global ids ``gids``: (len(gids), comps) int64."""
+        pos = np.searchsorted(self._ids[k], gids)
+        c = self._comps[k]
+        return self._start[k] + pos[:, None] * c + np.arange(c)
+
+    def whole(self, v):
+        """Every rank's ``v`` (its own serialized values) in one vector."""
+        got = np.empty(self.size)
+        self.comm.Allgatherv(np.ascontiguousarray(v, dtype=np.float64), [got, self._counts])
+        out = np.empty(self.size)
+        out[self._every] = got
+        return out
+
+    def mine(self, v):
+        """This rank's values of a whole vector, as rank 0 holds it (so that every rank
+        works on the same values, whatever the solver's arithmetic did on each)."""
+        v = np.array(v, dtype=np.float64)
+        self.comm.Bcast(v, root=0)
+        return v[self.index]
+
 
 _PARAMS = {
     "max_allowed_dt_multiplier": Real(low=1.0, allow_inf=True),
@@ -97,11 +171,10 @@ class ImplicitIntegrator(Integrator):
     explicit_fallback : bool, optional
         Explicit steps while the multiplier is below 1 (default True).
 
-    Raises
-    ------
-    IntegratorError
-        Stepping under MPI with more than one rank: the nonlinear solver works on
-        rank-local vectors.
+    Notes
+    -----
+    Under MPI every rank takes the smallest explicit and implicit votes over the ranks, so
+    the dt and the multiplier are the same on all of them.
     """
 
     implicit = True
@@ -176,14 +249,6 @@ class ImplicitIntegrator(Integrator):
     def _warn_unchecked_try(self):
         pass  # implicit methods have no dt check to switch off
 
-    def step(self, max_time):
-        if parallel.size > 1:
-            raise IntegratorError(
-                f"{self.name} does not run under MPI with {parallel.size} ranks: its "
-                "nonlinear solver works on rank-local vectors")
-        return super().step(max_time)
-
-    step.__doc__ = Integrator.step.__doc__
 
     def _implicit_policies(self, state):
         """Replace the policies that offer an ``implicit_form`` by it for the solve (this
@@ -252,18 +317,30 @@ class ImplicitIntegrator(Integrator):
         dt_exp, limiter, reason = dt_max, "integrator", "dt_max"
         dt_imp, imp_limiter, imp_reason = math.inf, None, None
         votes = self._last_votes = []
-        for p in self._packages:
-            vote, why = self._vote(p, state, derivs, t)
-            votes.append((p, vote, why))
-            if 0.0 < vote < dt_exp:
-                dt_exp, limiter, reason = vote, p, why
-            self._where = ("dt_implicit", p)
-            ivote = p.dt_implicit(self.db, state, derivs, t)
-            ivote, iwhy = ivote if isinstance(ivote, tuple) else (ivote, "")
-            ivote = float(ivote)
-            if 0.0 < ivote < dt_imp:
-                dt_imp, imp_limiter, imp_reason = ivote, p, iwhy
+        failure = None
+        try:
+            for p in self._packages:
+                vote, why = self._vote(p, state, derivs, t)
+                votes.append((p, vote, why))
+                if 0.0 < vote < dt_exp:
+                    dt_exp, limiter, reason = vote, p, why
+                self._where = ("dt_implicit", p)
+                ivote = p.dt_implicit(self.db, state, derivs, t)
+                ivote, iwhy = ivote if isinstance(ivote, tuple) else (ivote, "")
+                ivote = float(ivote)
+                if 0.0 < ivote < dt_imp:
+                    dt_imp, imp_limiter, imp_reason = ivote, p, iwhy
+        except Exception as exc:
+            if parallel.size == 1:
+                raise
+            failure = exc
         self._where = None
+        if parallel.size > 1:
+            # the smallest votes over the ranks, so that every rank takes the same dt and
+            # keeps the same multiplier
+            (dt_exp, limiter, reason), (dt_imp, imp_limiter, imp_reason) = \
+                self._global_votes(failure, (dt_exp, limiter, reason),
+                                   (dt_imp, imp_limiter, imp_reason))
         m = self._dt_multiplier
         if math.isfinite(dt_imp) and dt_exp * m > dt_imp:
             # a true cap (explicit steps too), kept: the next growth starts from it
@@ -287,6 +364,34 @@ class ImplicitIntegrator(Integrator):
             # is the one used, so that a failed try shrinks the step it took
             self._dt_multiplier = min(self._dt_multiplier, dt / dt_exp)
         return dt
+
+    def _global_votes(self, failure, *votes):
+        """Each ``(dt, limiter, reason)`` of ``votes`` as the smallest over the MPI ranks
+        (the first such rank on a tie; the limiter is the same package on every rank, its
+        reason says the rank when it is another); a rank whose votes failed fails the
+        selection on every rank."""
+        index = {id(p): k for k, p in enumerate(self._packages)}
+        # a package by its index (the same on every rank), anything else ("integrator",
+        # None) as it is
+        mine = [(dt, index.get(id(who), who if isinstance(who, str) else None), why)
+                for dt, who, why in votes]
+        said = parallel.comm.allgather(
+            (mine, None if failure is None else f"{type(failure).__name__}: {failure}"))
+        failed = [r for r, (_, f) in enumerate(said) if f is not None]
+        if failed:
+            if failure is not None:
+                raise failure
+            raise TimeStepError(f"{self.name}: the dt selection failed on MPI rank "
+                                f"{failed[0]}: {said[failed[0]][1]}")
+        out = []
+        for k in range(len(votes)):
+            rank = min(range(len(said)), key=lambda r: (said[r][0][k][0], r))
+            dt, at, why = said[rank][0][k]
+            who = self._packages[at] if isinstance(at, int) else at
+            if rank != parallel.rank and why is not None:
+                why = f"{why} (on MPI rank {rank})"
+            out.append((dt, who, why))
+        return out
 
     # -- serialized independent state --------------------------------------------------
     @staticmethod
@@ -340,14 +445,22 @@ class ImplicitIntegrator(Integrator):
         step, or of its explicit increment where the field is all zero, so a field's zeros
         do not demand an absolute 0."""
         w = np.empty_like(x0)
+        sizes = [p.serial_size(key, state) for key, p in pairs]
+        # the magnitudes of every field, over the ranks on a divided problem
+        m = np.zeros((2, len(pairs)))
         k0 = 0
-        for key, p in pairs:
-            n = p.serial_size(key, state)
+        for i, n in enumerate(sizes):
             if n:
-                m = np.max(np.abs(x0[k0:k0 + n]))
-                if m == 0.0:
-                    m = np.max(np.abs(dx0[k0:k0 + n]))
-                w[k0:k0 + n] = m + self.atol / self.rtol
+                m[0, i] = np.max(np.abs(x0[k0:k0 + n]))
+                m[1, i] = np.max(np.abs(dx0[k0:k0 + n]))
+            k0 += n
+        if self._domain is not None:
+            from mpi4py import MPI
+
+            self._domain.comm.Allreduce(MPI.IN_PLACE, m, op=MPI.MAX)
+        k0 = 0
+        for i, n in enumerate(sizes):
+            w[k0:k0 + n] = (m[0, i] if m[0, i] != 0.0 else m[1, i]) + self.atol / self.rtol
             k0 += n
         w[w == 0.0] = 1.0
         return w

@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 
+from ... import parallel
 from ...errors import IntegratorError, ValidationError
 from .._params import Integer, check
 from .base import ImplicitIntegrator, Unevaluable
@@ -82,7 +83,9 @@ class CVODEIntegrator(ImplicitIntegrator):
     ValidationError
         An option outside its allowed values.
     IntegratorError
-        Stepping without scikit-sundae installed (``pip install 'pyspheral[implicit]'``).
+        Stepping without scikit-sundae installed (``pip install 'pyspheral[implicit]'``),
+        or under MPI with more than one rank: scikit-sundae's CVODE has serial vectors
+        only (:class:`~spheral.integrators.BackwardEuler` runs divided).
 
     Notes
     -----
@@ -135,6 +138,15 @@ class CVODEIntegrator(ImplicitIntegrator):
         self.max_num_steps = check(owner, "max_num_steps", max_num_steps, _PARAMS)
         self.rhs_evaluations = 0     # CVODE's right-hand-side calls over accepted steps
         self._cvode_message = None
+
+    def step(self, max_time):
+        if parallel.size > 1:
+            raise IntegratorError(
+                f"{self.name} does not run under MPI with {parallel.size} ranks: "
+                "scikit-sundae's CVODE has serial vectors only; BackwardEuler runs divided")
+        return super().step(max_time)
+
+    step.__doc__ = ImplicitIntegrator.step.__doc__
 
     def _implicit_step(self, max_time, state, derivs):
         CVODE = _cvode_class()
