@@ -707,7 +707,9 @@ def _cmd_redivide(args):
     elif k == 1:
         written = [gather_restart(src, out)]
     else:
-        with tempfile.TemporaryDirectory(dir=os.path.dirname(os.path.abspath(out))) as tmp:
+        parent = os.path.dirname(os.path.abspath(out))
+        os.makedirs(parent, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=parent) as tmp:
             whole = gather_restart(src, os.path.join(tmp, "gathered.h5"))
             written = scatter_restart(whole, k, out)
     for f in written:

@@ -413,13 +413,14 @@ def test_redivide_moves_a_two_rank_runs_restart_to_one_and_to_three_ranks(tmp_pa
     _cli(launcher(2), "run", "sod", "--set", "n=50", "--out", two, "--no-plot",
          "--no-progress", "--restart-every", "20")
     logical = two / "restart" / "sod_cycle000020.h5"
-    one = _cli([], "redivide", logical, "--ranks", "1")
-    assert f"spheral restart {logical}" in one and logical.exists()
+    # the set divided between 3 ranks (gathered, then divided), into a new directory
     three = tmp_path / "three" / "restart" / "sod_cycle000020.h5"
     said = _cli([], "redivide", logical, "--ranks", "3", "--out", three)
     assert "mpiexec -n 3 spheral restart" in said
     assert sorted(p.name for p in three.parent.iterdir()) == [
         f"sod_cycle000020_rank000{r}.h5" for r in range(3)]
+    one = _cli([], "redivide", logical, "--ranks", "1")
+    assert f"spheral restart {logical}" in one and logical.exists()
     _cli([], "restart", logical, "--out", tmp_path / "again1", "--no-plot", "--no-progress")
     _cli(launcher(3), "restart", three, "--out", tmp_path / "again3", "--no-plot",
          "--no-progress")

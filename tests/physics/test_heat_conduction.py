@@ -232,3 +232,49 @@ def test_the_jacobian_matches_finite_differences_of_the_rate(dim, walls_elsewher
         em[k] -= 1e-6
         fd[:, k] = (rate(ep) - rate(em)) / 2e-6
     assert np.abs(J - fd).max() < 1e-7 * np.abs(fd).max()
+
+
+def test_jacobians_of_both_forms_are_summed_for_one_field():
+    """HeatConduction's Jacobian has the ghost columns, a cooling package's is n square:
+    BackwardEuler sums them for the thermal energy, and the preconditioned Krylov solves
+    take two iterations per Newton iteration (measured: 8 in 4 steps; 12 without the
+    cooling's block)."""
+    from scipy import sparse
+
+    class Cooling(sph.Physics):
+        def __init__(self, nl, k):
+            super().__init__()
+            self.nl, self.k = nl, k
+            self.rate = sph.Field("delta specific thermal energy cooling", nl)
+
+        def label(self):
+            return "Cooling"
+
+        def register_state(self, db, state):
+            pass
+
+        def register_derivatives(self, db, derivs):
+            derivs.enroll(self.rate)
+
+        def evaluate_derivatives(self, t, dt, db, state, derivs):
+            key = "specific thermal energy|" + self.nl.name
+            derivs["delta specific thermal energy cooling|" + self.nl.name].values[:] = \
+                -self.k * state[key].values
+
+        def dt(self, db, state, derivs, t):
+            return np.inf, ""
+
+        def implicit_jacobian(self, db, state, derivs, boundaries=()):
+            n = self.nl.n_internal
+            return {"specific thermal energy|" + self.nl.name:
+                    -self.k * sparse.identity(n, format="csr")}
+
+    problem = Conduction(n=50).build()
+    nl = problem.db.node_lists[0]
+    integ = sph.integrators.BackwardEuler(problem.db, [problem.integrator.packages[0],
+                                                       Cooling(nl, 5.0)], dt_max=0.1)
+    for _ in range(8):
+        integ.step(1.0)
+    assert integ.num_implicit_steps == 4
+    assert integ.stats["newton_iterations"] == integ.num_implicit_steps
+    assert integ.stats["krylov_iterations"] == 2 * integ.num_implicit_steps

@@ -207,9 +207,8 @@ class BackwardEuler(ImplicitIntegrator):
                 if ranks is None:
                     raise
                 f = np.full(x0.size, np.nan)   # every rank learns of it from the residual
-            g = (x - base - dt * beta * f) / w
-            self._last_residual = (g, pairs, state)
-            g = whole(g)
+            g = whole((x - base - dt * beta * f) / w)
+            self._last_residual = (g, pairs, state, ranks)
             spent[0] += time.perf_counter() - r0
             if not np.all(np.isfinite(g)):
                 raise Unevaluable("the residual is not finite")
@@ -303,10 +302,26 @@ class BackwardEuler(ImplicitIntegrator):
         from scipy import sparse
         from scipy.sparse.linalg import splu
 
+        # the columns a block may have: the internal nodes' (n), or every row's (wide)
+        widths = {}
+        for key, pol in pairs:
+            n = pol.serial_size(key, state)
+            nl = getattr(state[key], "node_list", None)
+            comps = n // nl.n_internal if nl is not None and nl.n_internal else 1
+            widths[key] = (n, n if nl is None else nl.num_nodes * comps)
         blocks = {}
         for p in self._packages:
             jac = p.implicit_jacobian(self.db, state, derivs, self._boundaries)
             for key, Jk in (jac or {}).items():
+                n, wide = widths.get(key, (None, None))
+                if n is not None and Jk.shape[0] == n:
+                    # one form per field: the internal columns alone on an undivided
+                    # problem (the others stand for nothing else), every row's divided
+                    if ranks is None and Jk.shape[1] == wide:
+                        Jk = Jk.tocsr()[:, :n]
+                    elif ranks is not None and Jk.shape[1] == n and wide > n:
+                        Jk = Jk.tocsr(copy=True)
+                        Jk.resize((n, wide))
                 blocks[key] = Jk if key not in blocks else blocks[key] + Jk
         if ranks is not None:
             return self._whole_preconditioner(state, pairs, bdt, ranks, blocks)
@@ -316,8 +331,6 @@ class BackwardEuler(ImplicitIntegrator):
         for key, pol in pairs:
             n = pol.serial_size(key, state)
             Jk = blocks.get(key)
-            if Jk is not None and Jk.shape[0] == n and Jk.shape[1] > n:
-                Jk = Jk[:, :n]          # the internal columns (no other rank's nodes)
             eye = sparse.identity(n, format="csc")
             parts.append(eye if Jk is None or Jk.shape != (n, n) else eye - bdt * Jk)
         A = sparse.block_diag(parts, format="csc")
@@ -383,12 +396,18 @@ class BackwardEuler(ImplicitIntegrator):
         last = getattr(self, "_last_residual", None)
         if last is None:
             return ""
-        g, pairs, state = last
+        g, pairs, state, ranks = last
         if g.size == 0:
             return ""
         k = int(np.argmax(np.abs(g)))
         k0 = 0
         out = ""
+        if ranks is not None:                   # the whole problem's, in global ids
+            seg, gid = ranks.locate(k)
+            out = (f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's "
+                   f"scale (rtol={self.rtol!r}), is in {pairs[seg][0]!r} at the node of "
+                   f"global id {gid}")
+            pairs = ()
         for key, p in pairs:
             n = p.serial_size(key, state)
             if k < k0 + n:
@@ -413,6 +432,11 @@ class BackwardEuler(ImplicitIntegrator):
             r, why = r if isinstance(r, tuple) else (r, "")
             if worst is None or float(r) > worst[0]:
                 worst = (float(r), pkg.label(), why)
+        if self._domain is not None:
+            # every rank's failed solve reports the largest over the ranks (a collective
+            # call: the solve fails on every rank alike)
+            said = [w for w in self._domain.comm.allgather(worst) if w is not None]
+            worst = max(said, key=lambda w: w[0]) if said else None
         if worst is None:
             return ""
         return f"; largest package residual {worst[0]:.3g} from {worst[1]!r} ({worst[2]})"

@@ -30,6 +30,18 @@ class _ExplicitNotAdmissible(Exception):
     """The explicit start-up step would be shorter than dt_min: take the implicit one."""
 
 
+class _OnRank:
+    """The limiter of a dt that another MPI rank's package voted: its label and rank."""
+
+    __slots__ = ("_label",)
+
+    def __init__(self, label):
+        self._label = label
+
+    def label(self):
+        return self._label
+
+
 class RankVectors:
     """The unknowns of a solve on a problem divided between MPI ranks as one vector that
     every rank holds whole, in the serial layout: each field's segment over all the nodes
@@ -85,6 +97,12 @@ class RankVectors:
         pos = np.searchsorted(self._ids[k], gids)
         c = self._comps[k]
         return self._start[k] + pos[:, None] * c + np.arange(c)
+
+    def locate(self, k):
+        """``(segment, global id)`` of entry ``k`` of a whole vector: the field
+        (``pairs[segment]``) and the node it is a value of."""
+        seg = int(np.searchsorted(self._start, k, side="right") - 1)
+        return seg, int(self._ids[seg][(k - self._start[seg]) // max(self._comps[seg], 1)])
 
     def whole(self, v):
         """Every rank's ``v`` (its own serialized values) in one vector."""
@@ -367,29 +385,38 @@ class ImplicitIntegrator(Integrator):
 
     def _global_votes(self, failure, *votes):
         """Each ``(dt, limiter, reason)`` of ``votes`` as the smallest over the MPI ranks
-        (the first such rank on a tie; the limiter is the same package on every rank, its
-        reason says the rank when it is another); a rank whose votes failed fails the
-        selection on every rank."""
+        (the first such rank on a tie; a package of another rank is named with that rank,
+        as the explicit integrators name it); a rank whose votes failed fails the selection
+        on every rank with a TimeStepError."""
         index = {id(p): k for k, p in enumerate(self._packages)}
-        # a package by its index (the same on every rank), anything else ("integrator",
-        # None) as it is
-        mine = [(dt, index.get(id(who), who if isinstance(who, str) else None), why)
-                for dt, who, why in votes]
+
+        def label(who):
+            try:
+                return who.label()
+            except Exception:
+                return type(who).__name__
+
+        # a package by its index and label, anything else ("integrator", None) as it is
+        mine = [(dt, (index[id(who)], label(who)) if id(who) in index else
+                 (who if isinstance(who, str) else None), why) for dt, who, why in votes]
         said = parallel.comm.allgather(
             (mine, None if failure is None else f"{type(failure).__name__}: {failure}"))
         failed = [r for r, (_, f) in enumerate(said) if f is not None]
         if failed:
-            if failure is not None:
+            if isinstance(failure, TimeStepError):
                 raise failure
+            if failure is not None:
+                raise TimeStepError(f"{self.name}: the dt selection failed: "
+                                    f"{said[parallel.rank][1]}") from failure
             raise TimeStepError(f"{self.name}: the dt selection failed on MPI rank "
                                 f"{failed[0]}: {said[failed[0]][1]}")
         out = []
         for k in range(len(votes)):
             rank = min(range(len(said)), key=lambda r: (said[r][0][k][0], r))
-            dt, at, why = said[rank][0][k]
-            who = self._packages[at] if isinstance(at, int) else at
-            if rank != parallel.rank and why is not None:
-                why = f"{why} (on MPI rank {rank})"
+            dt, who, why = said[rank][0][k]
+            if isinstance(who, tuple):
+                who = (self._packages[who[0]] if rank == parallel.rank
+                       else _OnRank(f"{who[1]} on MPI rank {rank}"))
             out.append((dt, who, why))
         return out
 
