@@ -14,7 +14,9 @@ threads never exceed the cores.
 Cases (about 3e4 and 1e5 nodes):
 
 * ``noh2d``: ``noh --set geometry=cylindrical --set n=200`` (31,416 nodes);
-* ``sedov3d``: ``sedov --set geometry=spherical --set n=58`` (102,000 nodes).
+* ``sedov3d``: ``sedov --set geometry=spherical --set n=58`` (102,000 nodes);
+* ``conduction2d`` (not in the default set): ``conduction --set dim=2 --set n=100``
+  (10,000 nodes, BackwardEuler).
 """
 
 import argparse
@@ -31,6 +33,9 @@ MPIEXEC = Path(sys.executable).parent / "mpiexec"
 CASES = {
     "noh2d": ("noh", {"geometry": "cylindrical", "n": 200}),
     "sedov3d": ("sedov", {"geometry": "spherical", "n": 58}),
+    # BackwardEuler's Newton-Krylov solve over the ranks' unknowns (the whole problem's
+    # preconditioner, factored on every rank)
+    "conduction2d": ("conduction", {"dim": 2, "n": 100}),
     "tiny": ("noh", {"geometry": "cylindrical", "n": 12}),   # the test suite's check
 }
 

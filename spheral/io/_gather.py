@@ -24,7 +24,6 @@ atomically and restores as a file written by the run itself would (the serial ro
 node is its global id order, which is the set-up's order).
 """
 
-import datetime
 import json
 import os
 
@@ -32,7 +31,7 @@ import numpy as np
 
 from ..errors import RestartError
 from ._ranks import rank_path
-from ._tree import Node, atomic_write, decode_name, digest, encode_name, to_python, write_tree
+from ._tree import Node, decode_name, encode_name, to_python
 
 __all__ = ["gather_restart", "scatter_restart"]
 
@@ -158,19 +157,13 @@ def _split(node, rows, r, lists, kind=None, state=False):
 def _finish(tree, rank, size):
     tree.attrs["rank"] = np.asarray(rank, dtype=np.int64)
     tree.attrs["n_ranks"] = np.asarray(size, dtype=np.int64)
-    tree.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat(
-        timespec="seconds")
-    tree.attrs["digest"] = digest(tree)
     return tree
 
 
 def _write(path, tree):
-    parent = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(parent, exist_ok=True)
-        return atomic_write(path, lambda f: write_tree(f, tree))
-    except OSError as exc:
-        raise RestartError(f"could not write restart file {path!r}: {exc}") from exc
+    from .restart import write_tree_file
+
+    return write_tree_file(path, tree)
 
 
 def _boundaries(group, keep):

@@ -354,11 +354,15 @@ def write_restart(path, integrator, metadata=None):
         A hook returned something that cannot be stored, or the file could not be written.
     """
     _warn_if_inexact(integrator)
-    tree = capture(integrator, metadata)
+    return write_tree_file(rank_path(path), capture(integrator, metadata))
+
+
+def write_tree_file(target, tree):
+    """Stamp ``tree`` (``created``, ``digest``) and write it to ``target`` atomically,
+    creating missing parent directories; returns ``target``."""
     tree.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat(
         timespec="seconds")
     tree.attrs["digest"] = digest(tree)
-    target = rank_path(path)
     parent = os.path.dirname(os.path.abspath(target))
     try:
         os.makedirs(parent, exist_ok=True)

@@ -311,53 +311,11 @@ def test_a_failure_the_other_ranks_cannot_hear_of_ends_the_job_with_its_error():
         stdout(launcher(2), False, FAILED_TRY, ["inside"], timeout=120)
 
 
-# a Noh run divided by uneven weights writes a restart at cycle 10; a new run restores it
-# (each rank's file holds other nodes than the set-up's division by node count gives it)
-# and goes on to cycle 30, divided again every 4 cycles
+# a Noh run (divided by uneven weights under MPI) writes a restart at cycle 10; a new run
+# restores it (each rank's file holds other nodes than the set-up's division by node count
+# gives it), or the files gathered into one serial file, or a serial run's file scattered to
+# 2 ranks, and goes on to cycle 30, divided again every 4 cycles
 RESTART = textwrap.dedent("""
-    import json, sys
-    import numpy as np
-    from spheral import Controller, parallel
-    from spheral.scenes import load
-
-    out, part = sys.argv[1], sys.argv[2]
-    p = load("noh", geometry="cylindrical", n=20).build()
-    if parallel.size > 1:
-        parallel.distribute(p.db)
-    if part == "first":
-        n = int(parallel.allreduce_sum(p.db.node_lists[0].n_internal))
-        parallel.distribute(p.db, weights={"gas": 1.0 + 3.0 * (np.arange(n) < n // 2)})
-        ctrl = Controller(p.integrator, restart_base=out + "/r", progress=False,
-                          print_stats=False)
-        ctrl.advance(p.goal_time, max_steps=10)
-        ctrl.write_restart()
-        sys.exit(0)
-    p.integrator.redistribute_every = 4
-    ctrl = Controller(p.integrator, progress=False, print_stats=False,
-                      restore=None if part == "serial" else out + "/r_cycle000010.h5")
-    ctrl.advance(p.goal_time, max_steps=30 if part == "serial" else 20)
-    with parallel.gathered(p.db):
-        nl = p.db.node_lists[0]
-        fields = {k: np.array(getattr(nl, k).values) for k in ("position", "velocity",
-                  "mass_density", "specific_thermal_energy", "H")}
-    if parallel.rank == 0:
-        np.savez(out + "/" + part + ".npz", cycle=p.integrator.current_cycle, **fields)
-""")
-
-
-def test_restart_gives_each_rank_the_nodes_of_its_file_whatever_the_division(tmp_path):
-    stdout(launcher(None), True, RESTART, [tmp_path, "serial"])
-    stdout(launcher(2), False, RESTART, [tmp_path, "first"])
-    stdout(launcher(2), False, RESTART, [tmp_path, "second"])
-    a, b = np.load(tmp_path / "serial.npz"), np.load(tmp_path / "second.npz")
-    assert int(a["cycle"]) == int(b["cycle"]) == 30
-    for k in ("position", "velocity", "mass_density", "specific_thermal_energy", "H"):
-        assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), k
-
-
-# a restart moved between rank counts: a 2-rank run's files gathered into one serial file
-# that a serial run continues, and a serial run's file scattered to 2 ranks that continue it
-MOVED = textwrap.dedent("""
     import sys
     import numpy as np
     from spheral import Controller, parallel
@@ -368,13 +326,18 @@ MOVED = textwrap.dedent("""
     if parallel.size > 1:
         parallel.distribute(p.db)
     if part == "first":
+        if parallel.size > 1:
+            n = int(parallel.allreduce_sum(p.db.node_lists[0].n_internal))
+            parallel.distribute(p.db, weights={"gas": 1.0 + 3.0 * (np.arange(n) < n // 2)})
         ctrl = Controller(p.integrator, restart_base=out + f"/ranks{parallel.size}",
                           progress=False, print_stats=False)
         ctrl.advance(p.goal_time, max_steps=10)
         ctrl.write_restart()
         sys.exit(0)
-    ctrl = Controller(p.integrator, progress=False, print_stats=False,
-                      restore=None if part == "serial" else out + "/" + part + ".h5")
+    p.integrator.redistribute_every = 4
+    restore = {"serial": None, "second": out + "/ranks2_cycle000010.h5"}.get(
+        part, out + "/" + part + ".h5")
+    ctrl = Controller(p.integrator, progress=False, print_stats=False, restore=restore)
     ctrl.advance(p.goal_time, max_steps=30 if part == "serial" else 20)
     with parallel.gathered(p.db):
         nl = p.db.node_lists[0]
@@ -386,22 +349,34 @@ MOVED = textwrap.dedent("""
 """)
 
 
+def _same_as_serial(tmp_path, parts):
+    a = np.load(tmp_path / "serial.npz")
+    for part in parts:
+        b = np.load(tmp_path / f"{part}.npz")
+        assert int(a["cycle"]) == int(b["cycle"]) == 30, part
+        assert float(b["time"]) == float(a["time"]), part
+        for k in ("position", "velocity", "mass_density", "specific_thermal_energy", "H"):
+            assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), (part, k)
+
+
+def test_restart_gives_each_rank_the_nodes_of_its_file_whatever_the_division(tmp_path):
+    stdout(launcher(None), True, RESTART, [tmp_path, "serial"])
+    stdout(launcher(2), False, RESTART, [tmp_path, "first"])
+    stdout(launcher(2), False, RESTART, [tmp_path, "second"])
+    _same_as_serial(tmp_path, ["second"])
+
+
 def test_a_restart_gathered_from_two_ranks_or_scattered_to_them_continues_the_run(tmp_path):
     from spheral.io import gather_restart, scatter_restart
 
-    stdout(launcher(None), True, MOVED, [tmp_path, "serial"])
-    stdout(launcher(2), False, MOVED, [tmp_path, "first"])
-    stdout(launcher(None), True, MOVED, [tmp_path, "first"])
+    stdout(launcher(None), True, RESTART, [tmp_path, "serial"])
+    stdout(launcher(2), False, RESTART, [tmp_path, "first"])
+    stdout(launcher(None), True, RESTART, [tmp_path, "first"])
     gather_restart(tmp_path / "ranks2_cycle000010.h5", out=tmp_path / "gathered.h5")
     scatter_restart(tmp_path / "ranks1_cycle000010.h5", 2, out=tmp_path / "scattered.h5")
-    stdout(launcher(None), True, MOVED, [tmp_path, "gathered"])
-    stdout(launcher(2), False, MOVED, [tmp_path, "scattered"])
-    a = np.load(tmp_path / "serial.npz")
-    for part in ("gathered", "scattered"):
-        b = np.load(tmp_path / f"{part}.npz")
-        assert int(b["cycle"]) == 30 and float(b["time"]) == float(a["time"]), part
-        for k in ("position", "velocity", "mass_density", "specific_thermal_energy", "H"):
-            assert np.abs(a[k] - b[k]).sum() <= 1e-10 * np.abs(a[k]).sum(), (part, k)
+    stdout(launcher(None), True, RESTART, [tmp_path, "gathered"])
+    stdout(launcher(2), False, RESTART, [tmp_path, "scattered"])
+    _same_as_serial(tmp_path, ["gathered", "scattered"])
 
 
 def test_redivide_moves_a_two_rank_runs_restart_to_one_and_to_three_ranks(tmp_path):
