@@ -1,13 +1,16 @@
 """What keeps a command-line run's work from being lost: the output directory checked and
 cleared before the run, stop requests (SIGTERM, the ``--max-wall`` budget) honoured at a
-completed step, and the state at the start of a failed step kept when a run fails. Used by :mod:`spheral.cli`.
+completed step, and the state at the start of a failed step kept when a run fails; under
+mpiexec, a rank that fails alone ends the job instead of leaving the others waiting. Used by
+:mod:`spheral.cli`.
 """
 
 import json
 import os
+import sys
 
 __all__ = ["UsageError", "EXIT_STOPPED", "StopRequests", "wall_budget", "prepare_out",
-           "clear_old_run", "write_failed_state"]
+           "clear_old_run", "write_failed_state", "failure_comm", "leave_together"]
 
 #: a run stopped early on request (SIGTERM, --max-wall) with a restart file written
 EXIT_STOPPED = 3
@@ -166,3 +169,24 @@ def write_failed_state(ctrl, out):
         return {"failed_state": ctrl.write_restart(os.path.join(out, "failed.h5"))}
     except Exception:  # pragma: no cover - e.g. a state that cannot be serialised
         return {}
+
+
+def failure_comm():
+    """Under mpiexec, a communicator of its own for the ranks' last meeting after a failure
+    (:func:`leave_together`); None in a serial process."""
+    from . import parallel
+
+    return parallel.comm.Dup() if parallel.size > 1 else None
+
+
+def leave_together(comm, error):
+    """A rank that fails leaves when every rank has failed too; when the others do not
+    within :data:`~spheral.boundaries.distributed.FAILURE_WAIT_SECONDS` (they wait in an
+    exchange this rank will never join, or go on alone), it ends the MPI job, which would
+    otherwise hang."""
+    if comm is None:
+        return
+    from .boundaries.distributed import wait_or_abort
+
+    sys.stderr.flush()
+    wait_or_abort(comm, comm.Ibarrier(), error)

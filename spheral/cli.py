@@ -30,8 +30,9 @@ import sys
 import traceback
 import warnings
 
-from ._run_guard import (EXIT_STOPPED, StopRequests, UsageError, clear_old_run, prepare_out,
-                         wall_budget, write_failed_state)
+from ._run_guard import (EXIT_STOPPED, StopRequests, UsageError, clear_old_run,
+                         failure_comm, leave_together, prepare_out, wall_budget,
+                         write_failed_state)
 from ._summary import build_summary, write_summary
 from ._summary import one_line as _one_line
 
@@ -198,7 +199,7 @@ def main(argv=None):
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    ranks = _failure_comm()
+    ranks = failure_comm()
     try:
         return _dispatch(argv)
     except SystemExit as exc:  # argparse: --help, --version, usage errors
@@ -206,7 +207,7 @@ def main(argv=None):
         return code if isinstance(code, int) else (EXIT_OK if code is None else EXIT_USAGE)
     except UsageError as exc:
         print(f"spheral: error: {exc}", file=sys.stderr)
-        _leave_together(ranks, exc)
+        leave_together(ranks, exc)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("spheral: interrupted", file=sys.stderr)
@@ -224,29 +225,8 @@ def main(argv=None):
         if debug:
             traceback.print_exc()
         print(f"spheral: failed: {_one_line(exc)}", file=sys.stderr)
-        _leave_together(ranks, exc)
+        leave_together(ranks, exc)
         return EXIT_FAILURE
-
-
-def _failure_comm():
-    """Under mpiexec, a communicator of its own for the ranks' last meeting after a failure
-    (:func:`_leave_together`); None in a serial process."""
-    from . import parallel
-
-    return parallel.comm.Dup() if parallel.size > 1 else None
-
-
-def _leave_together(comm, error):
-    """A rank that fails leaves when every rank has failed too; when the others do not
-    within :data:`~spheral.boundaries.distributed.FAILURE_WAIT_SECONDS` (they wait in an
-    exchange this rank will never join, or go on alone), it ends the MPI job, which would
-    otherwise hang."""
-    if comm is None:
-        return
-    from .boundaries.distributed import wait_or_abort
-
-    sys.stderr.flush()
-    wait_or_abort(comm, comm.Ibarrier(), error)
 
 
 def _dispatch(argv):
@@ -266,7 +246,9 @@ def _dispatch(argv):
     if args.command == "scenes":
         return _cmd_scenes(args)
     if args.command == "redivide":
-        return _cmd_redivide(args)
+        from ._redivide import cmd_redivide
+
+        return cmd_redivide(args)
     if args.command == "plugins":
         return _cmd_plugins(args)
     if args.command == "bench":
@@ -675,48 +657,6 @@ def _cmd_restart(argv):
 # ---------------------------------------------------------------------------------------
 # scenes, plugins
 # ---------------------------------------------------------------------------------------
-
-def _cmd_redivide(args):
-    import tempfile
-
-    from . import parallel
-    from .io import gather_restart, rank_path, scatter_restart
-    from .io._gather import logical_path
-    from .io.restart import read_verified
-
-    if parallel.size > 1:
-        raise UsageError("spheral redivide works on files: run it without mpiexec")
-    k, src, out = args.ranks, args.file, args.out
-    if k < 1:
-        raise UsageError(f"--ranks must be at least 1, got {k}")
-    divided = not os.path.exists(src) and os.path.exists(rank_path(src, 0, 2))
-    if not divided:
-        n = int(read_verified(src).attrs.get("n_ranks", 1))
-        if n > 1:
-            raise UsageError(f"{src!r} is one rank's file of a divided run: give the logical "
-                             f"name, {logical_path(src)!r}")
-        if k == 1:
-            raise UsageError(f"{src!r} is a serial restart file already")
-    if out is None:
-        if k > 1:
-            raise UsageError("--out is needed for K > 1 (the files of FILE's own name may "
-                             "be another rank count's)")
-        out = src
-    if not divided:
-        written = scatter_restart(src, k, out)
-    elif k == 1:
-        written = [gather_restart(src, out)]
-    else:
-        parent = os.path.dirname(os.path.abspath(out))
-        os.makedirs(parent, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=parent) as tmp:
-            whole = gather_restart(src, os.path.join(tmp, "gathered.h5"))
-            written = scatter_restart(whole, k, out)
-    for f in written:
-        print(f)
-    print(f"continue with: {'mpiexec -n %d ' % k if k > 1 else ''}spheral restart {out}")
-    return EXIT_OK
-
 
 def _cmd_scenes(args):
     from . import scenes

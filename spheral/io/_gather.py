@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import RestartError
 from ._ranks import rank_path
-from ._tree import Node, decode_name, encode_name, to_python
+from ._tree import Node, decode_name, encode_name, to_python, write_stamped
 
 __all__ = ["gather_restart", "scatter_restart"]
 
@@ -161,9 +161,7 @@ def _finish(tree, rank, size):
 
 
 def _write(path, tree):
-    from .restart import write_tree_file
-
-    return write_tree_file(path, tree)
+    return write_stamped(path, tree)
 
 
 def _boundaries(group, keep):

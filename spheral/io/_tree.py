@@ -21,7 +21,7 @@ import tempfile
 import numpy as np
 
 __all__ = ["Node", "normalize", "encode_name", "decode_name", "write_tree", "read_tree",
-           "digest", "atomic_write"]
+           "digest", "atomic_write", "write_stamped"]
 
 
 def encode_name(name):
@@ -266,3 +266,28 @@ def atomic_write(path, fill):
             f.flush()
 
     return _replace_atomically(path, fill_h5)
+
+
+def write_stamped(target, tree):
+    """Stamp a restart ``tree`` (``created``, and the ``digest`` over everything else) and
+    write it to ``target`` atomically, creating missing parent directories; returns
+    ``target``.
+
+    Raises
+    ------
+    RestartError
+        The file could not be written.
+    """
+    import datetime
+
+    from ..errors import RestartError
+
+    tree.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat(
+        timespec="seconds")
+    tree.attrs["digest"] = digest(tree)
+    parent = os.path.dirname(os.path.abspath(target))
+    try:
+        os.makedirs(parent, exist_ok=True)
+        return atomic_write(target, lambda f: write_tree(f, tree))
+    except OSError as exc:
+        raise RestartError(f"could not write restart file {target!r}: {exc}") from exc

@@ -76,7 +76,6 @@ global ids per node list). Such a set restores on the same rank count;
 :func:`spheral.io.scatter_restart` divides a serial file between K ranks.
 """
 
-import datetime
 import json
 import os
 
@@ -87,14 +86,13 @@ from ..field import Field, FieldList
 from ._ranks import _rank_size, match_division, rank_path, restart_path, write_division
 from ._tree import (
     Node,
-    atomic_write,
     decode_name,
     digest,
     encode_name,
     normalize,
     read_tree,
     to_python,
-    write_tree,
+    write_stamped,
 )
 
 __all__ = [
@@ -354,21 +352,7 @@ def write_restart(path, integrator, metadata=None):
         A hook returned something that cannot be stored, or the file could not be written.
     """
     _warn_if_inexact(integrator)
-    return write_tree_file(rank_path(path), capture(integrator, metadata))
-
-
-def write_tree_file(target, tree):
-    """Stamp ``tree`` (``created``, ``digest``) and write it to ``target`` atomically,
-    creating missing parent directories; returns ``target``."""
-    tree.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat(
-        timespec="seconds")
-    tree.attrs["digest"] = digest(tree)
-    parent = os.path.dirname(os.path.abspath(target))
-    try:
-        os.makedirs(parent, exist_ok=True)
-        return atomic_write(target, lambda f: write_tree(f, tree))
-    except OSError as exc:
-        raise RestartError(f"could not write restart file {target!r}: {exc}") from exc
+    return write_stamped(rank_path(path), capture(integrator, metadata))
 
 
 def _warn_if_inexact(integrator):

@@ -10,6 +10,7 @@ import pytest
 import spheral as sph
 import spheral.plugins as plugins
 from spheral.controller import Controller
+from spheral.io import _tree as tree_module
 from spheral.io import restart as rs
 from spheral.io._tree import atomic_write, digest, write_tree
 from spheral.state import IncrementState
@@ -342,7 +343,8 @@ def test_failed_write_keeps_the_previous_file(written, monkeypatch):
     def boom(h5, tree):
         h5.create_dataset("partial", data=np.zeros(3))
         raise OSError("device full")
-    monkeypatch.setattr(rs, "write_tree", boom)
+    # the writer of every restart tree (spheral.io._tree.write_stamped) fails half-way
+    monkeypatch.setattr(tree_module, "write_tree", boom)
     with pytest.raises(sph.RestartError, match="could not write restart file.*device full"):
         c.write_restart(path)
     assert open(path, "rb").read() == original

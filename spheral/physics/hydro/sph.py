@@ -42,7 +42,7 @@ from ..viscosity import ArtificialViscosity, MonaghanGingoldViscosity
 from ...boundaries._plan import refresh_ghosts
 from ..._kernels import _sph
 from ..._kernels._registry import claim_data, field_data
-from . import _passes
+from . import _passes, _votes
 from ._image_pairs import unpaired
 from ._layout import layout_of
 from .policies import (ENERGY_WEIGHTINGS, PairAccelerations, PressurePolicy, SoundSpeedPolicy,
@@ -53,8 +53,6 @@ __all__ = ["SPH", "DENSITY_UPDATES"]
 DENSITY_UPDATES = ("rigorous_sum", "sum", "integrate")
 
 _DT_KINDS = ("Courant", "viscous Courant", "velocity divergence", "acceleration")
-# the restart field of the dt votes, one column per kind (SPH.restart_fields)
-_VOTES = "dt votes"
 
 
 def _check_number(name, value, lo=None, lo_open=False):
@@ -321,25 +319,16 @@ class SPH(Physics):
         out = {f"{nl} {name}": f for (name, nl), f in self._fields.items()
                if name in (HFN.pressure, HFN.sound_speed, HFN.omega_gradh)}
         if self._votes is not None:
-            # the dt votes of the last derivative evaluation: integrators that select dt
-            # before their first evaluation of a step read them, so a restart needs them to
-            # continue bit for bit. Each vote is stored at the node that cast it (inf
-            # elsewhere), so that the files of a divided run gather into one serial file,
-            # and a serial file divides between ranks, with the nodes (spheral.io)
+            # the dt votes of the last evaluation, each at the node that cast it (_votes)
             votes, where, offsets, names = self._votes
-            for li, name in enumerate(names):
-                nl = self._fields[(HFN.pressure, name)].node_list
-                f = Field(_VOTES, nl, (votes.size,), np.inf)
-                for k in ((where >= offsets[li]) & (where < offsets[li] + nl.n_internal)
-                          ).nonzero()[0]:
-                    f.values[where[k] - offsets[li], k] = votes[k]
-                out[f"{name} {_VOTES}"] = f
+            out.update(_votes.as_fields(votes, where, offsets, names,
+                                        lambda n: self._fields[(HFN.pressure, n)].node_list))
             out["dt vote node lists"] = "\n".join(names)
         return out
 
     def restore_restart_fields(self, values):
         for name, f in self.restart_fields().items():
-            if isinstance(f, Field) and f.name != _VOTES and name in values:
+            if isinstance(f, Field) and f.name != _votes.VOTES and name in values:
                 f.values[...] = values[name]
         self._votes = None
         if "dt vote node lists" not in values:
@@ -349,21 +338,8 @@ class SPH(Physics):
             self._votes = (np.array(values["dt votes"], dtype=np.float64),
                            np.array(values["dt vote nodes"], dtype=np.int64),
                            np.array(values["dt vote offsets"], dtype=np.int64), names)
-            return
-        # the smallest vote of each kind over this rank's nodes, the first node of the
-        # first node list on a tie (as the pass finds it); inf where another rank's node
-        # cast it: the global minimum over the ranks is then the whole problem's
-        at = [np.asarray(values[f"{name} {_VOTES}"], dtype=np.float64) for name in names]
-        offsets = np.zeros(len(names) + 1, dtype=np.int64)
-        np.cumsum([a.shape[0] for a in at], out=offsets[1:])
-        kinds = len(_DT_KINDS)
-        votes, where = np.full(kinds, np.inf), np.full(kinds, -1, dtype=np.int64)
-        for li, a in enumerate(at):
-            for k in range(kinds):
-                if a.shape[0] and a[:, k].min() < votes[k]:
-                    i = int(np.argmin(a[:, k]))
-                    votes[k], where[k] = a[i, k], offsets[li] + i
-        self._votes = (votes, where, offsets, names)
+        else:
+            self._votes = _votes.from_values(values, names, len(_DT_KINDS))
 
     # -- registration --------------------------------------------------------------------------
     def register_state(self, db, state):
