@@ -313,8 +313,8 @@ def test_a_failure_the_other_ranks_cannot_hear_of_ends_the_job_with_its_error():
 
 # a Noh run (divided by uneven weights under MPI) writes a restart at cycle 10; a new run
 # restores it (each rank's file holds other nodes than the set-up's division by node count
-# gives it), or the files gathered into one serial file, or a serial run's file scattered to
-# 2 ranks, and goes on to cycle 30, divided again every 4 cycles
+# gives it) and goes on to cycle 30, divided again every 4 cycles; or continues from the
+# files gathered into one serial file, or from a serial run's file scattered to 2 ranks
 RESTART = textwrap.dedent("""
     import sys
     import numpy as np
@@ -334,7 +334,10 @@ RESTART = textwrap.dedent("""
         ctrl.advance(p.goal_time, max_steps=10)
         ctrl.write_restart()
         sys.exit(0)
-    p.integrator.redistribute_every = 4
+    # the continuation of the first run's own files is divided again every 4 cycles; the
+    # scattered files' continuation keeps the division it restores
+    if part == "second":
+        p.integrator.redistribute_every = 4
     restore = {"serial": None, "second": out + "/ranks2_cycle000010.h5"}.get(
         part, out + "/" + part + ".h5")
     ctrl = Controller(p.integrator, progress=False, print_stats=False, restore=restore)
