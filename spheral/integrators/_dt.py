@@ -104,26 +104,34 @@ class DtSelection:
         return self._bound_dt(dt, limiter, reason, dt_min, dt_max)
 
     def _global_dt(self, dt, label, reason, failure):
-        # the minimum over the ranks, with the limiting rank's limiter and reason (the
-        # first such rank where several vote the same dt); a rank whose selection failed
-        # fails it on every rank (the others would wait for it in the next exchange)
-        votes = parallel.comm.allgather(
-            (dt, label, reason, None if failure is None else
-             f"{type(failure).__name__}: {failure}"))
-        failed = [r for r, v in enumerate(votes) if v[3] is not None]
+        # the minimum over the ranks, with the limiting rank's limiter and reason
+        (dt, label, reason), rank = self._rank_minima(failure, [(dt, label, reason)])[0]
+        if rank != parallel.rank:
+            label = f"{label} on MPI rank {rank}"
+        return dt, label, reason
+
+    def _rank_minima(self, failure, votes):
+        """For each vote of ``votes`` (tuples whose first entry is a dt), the smallest over
+        the MPI ranks and the rank it came from (the first such rank on a tie), as
+        ``(vote, rank)``. A collective call; a rank whose selection failed (``failure``)
+        fails it on every rank with a TimeStepError (the others would wait for it in the
+        next exchange)."""
+        said = parallel.comm.allgather(
+            (votes, None if failure is None else f"{type(failure).__name__}: {failure}"))
+        failed = [r for r, (_, f) in enumerate(said) if f is not None]
         if failed:
             if isinstance(failure, TimeStepError):
                 raise failure
             if failure is not None:     # the same kind of failure on every rank
                 raise TimeStepError(f"{self.name}: the dt selection failed: "
-                                    f"{votes[parallel.rank][3]}") from failure
+                                    f"{said[parallel.rank][1]}") from failure
             raise TimeStepError(f"{self.name}: the dt selection failed on MPI rank "
-                                f"{failed[0]}: {votes[failed[0]][3]}")
-        rank = min(range(len(votes)), key=lambda r: (votes[r][0], r))
-        dt, label, reason = votes[rank][:3]
-        if rank != parallel.rank:
-            label = f"{label} on MPI rank {rank}"
-        return dt, label, reason
+                                f"{failed[0]}: {said[failed[0]][1]}")
+        out = []
+        for k in range(len(votes)):
+            rank = min(range(len(said)), key=lambda r: (said[r][0][k][0], r))
+            out.append((said[rank][0][k], rank))
+        return out
 
     def _bound_dt(self, dt, limiter, reason, dt_min, dt_max):
         dt *= self._dt_multiplier

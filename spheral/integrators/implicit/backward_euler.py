@@ -4,9 +4,10 @@ import time
 
 import numpy as np
 
+from ... import parallel
+from ...boundaries.distributed import agreed
 from ...errors import DomainError, NonFiniteError, PhysicsError, ValidationError
 from .._params import Integer, Real, check
-from ...boundaries.distributed import agreed
 from .base import ImplicitIntegrator, RankVectors, Unevaluable
 
 __all__ = ["BackwardEuler"]
@@ -27,16 +28,6 @@ _BIG = float(np.finfo(np.float64).max)
 # the factorization takes 0.49 s against COLAMD's 2.7 s, with 5.2e6 factor entries against
 # 6.7e6)
 _ORDERING = "MMD_AT_PLUS_A"
-
-
-def _min_op():
-    from mpi4py import MPI
-    return MPI.MIN
-
-
-def _max_op():
-    from mpi4py import MPI
-    return MPI.MAX
 
 
 class BackwardEuler(ImplicitIntegrator):
@@ -227,8 +218,7 @@ class BackwardEuler(ImplicitIntegrator):
         start, g_start = u0, g0
         has_guess = guess is not x0
         if ranks is not None:           # a guess on every rank, or none
-            has_guess = bool(ranks.comm.allreduce(int(has_guess or x0.size == 0),
-                                                  op=_min_op()))
+            has_guess = bool(parallel.allreduce_min(int(has_guess or x0.size == 0)))
         if has_guess:
             u_guess = whole((guess - x0) / w)
             try:
@@ -343,7 +333,7 @@ class BackwardEuler(ImplicitIntegrator):
         from scipy import sparse
         from scipy.sparse.linalg import splu
 
-        if not ranks.comm.allreduce(int(bool(blocks)), op=_max_op()):
+        if not parallel.allreduce_max(int(bool(blocks))):
             return None
         domain = self._domain
         rows, cols, vals = [], [], []
@@ -358,20 +348,17 @@ class BackwardEuler(ImplicitIntegrator):
             Jk = blocks.get(key)
             if Jk is None or Jk.shape[0] != n:
                 continue
+            # the place of every row's values (_preconditioner gave each block every
+            # row's columns): this rank's nodes, and the nodes other ranks' ghosts stand
+            # for; -1 for the ghosts of walls, whose columns stand for nothing else
             nl = state[key].node_list
-            comps = n // nl.n_internal if nl.n_internal else 1
-            if Jk.shape[1] == n:
-                place = mine                             # this rank's nodes only
-            elif Jk.shape[1] == nl.num_nodes * comps:
-                gids = np.full(nl.num_nodes, -1, dtype=np.int64)
-                gids[:nl.n_internal] = nl.global_ids
-                g = domain.ghost_nodes(nl)
-                gids[g] = domain.ghost_sources(nl)
-                known = gids >= 0
-                place = np.full((nl.num_nodes, comps), -1, dtype=np.int64)
-                place[known] = ranks.column_of(k, gids[known])
-                place = place.reshape(-1)
-            else:
+            gids = np.full(nl.num_nodes, -1, dtype=np.int64)
+            gids[:nl.n_internal] = nl.global_ids
+            gids[domain.ghost_nodes(nl)] = domain.ghost_sources(nl)
+            known = gids >= 0
+            place = np.where(known[:, None], ranks.column_of(k, np.where(known, gids, 0)),
+                             -1).reshape(-1)
+            if Jk.shape[1] != place.size:
                 continue
             J = Jk.tocoo()
             c = place[J.col]

@@ -13,8 +13,7 @@ import math
 import numpy as np
 
 from ... import parallel
-from ...errors import (DomainError, IntegratorError, NonFiniteError, TimeStepError,
-                       ValidationError)
+from ...errors import DomainError, IntegratorError, NonFiniteError, ValidationError
 from ..base import Integrator
 from .._params import Integer, Real, check
 from ..synchronous_rk2 import SynchronousRK2
@@ -68,7 +67,7 @@ class RankVectors:
             lists.append(nl)
         every = comm.allgather((sizes, [np.asarray(nl.global_ids) for nl in lists]))
         self._ids, self._comps, self._start = [], [], []
-        start, pieces = 0, []
+        start = 0
         for k, nl in enumerate(lists):
             n_all = sum(r[0][k][0] for r in every)
             ni_all = sum(r[0][k][1] for r in every)
@@ -78,16 +77,15 @@ class RankVectors:
                 raise IntegratorError(
                     f"an implicit solve on a divided problem needs a whole number of values "
                     f"per node for {pairs[k][0]!r}")
-            ids = np.sort(np.concatenate([r[1][k] for r in every]))
-            self._ids.append(ids)
+            self._ids.append(np.sort(np.concatenate([r[1][k] for r in every])))
             self._comps.append(comps)
             self._start.append(start)
-            pos = np.searchsorted(ids, np.asarray(nl.global_ids))
-            pieces.append((start + pos[:, None] * comps + np.arange(comps)).reshape(-1))
             start += n_all
         self.size = start
+        pieces = [self.column_of(k, nl.global_ids).reshape(-1) for k, nl in enumerate(lists)]
         self.index = (np.concatenate(pieces) if pieces else np.zeros(0)).astype(np.int64)
-        self._counts = np.array(comm.allgather(self.index.size), dtype=np.int64)
+        # each rank's count of values: its serial sizes
+        self._counts = np.array([sum(n for n, _ in r[0]) for r in every], dtype=np.int64)
         self._every = np.empty(self.size, dtype=np.int64)
         comm.Allgatherv(self.index, [self._every, self._counts])
 
@@ -385,38 +383,26 @@ class ImplicitIntegrator(Integrator):
 
     def _global_votes(self, failure, *votes):
         """Each ``(dt, limiter, reason)`` of ``votes`` as the smallest over the MPI ranks
-        (the first such rank on a tie; a package of another rank is named with that rank,
-        as the explicit integrators name it); a rank whose votes failed fails the selection
-        on every rank with a TimeStepError."""
-        index = {id(p): k for k, p in enumerate(self._packages)}
-
+        (:meth:`_rank_minima`); a package of another rank is named with that rank, as the
+        explicit integrators name it."""
         def label(who):
             try:
                 return who.label()
             except Exception:
                 return type(who).__name__
 
-        # a package by its index and label, anything else ("integrator", None) as it is
-        mine = [(dt, (index[id(who)], label(who)) if id(who) in index else
-                 (who if isinstance(who, str) else None), why) for dt, who, why in votes]
-        said = parallel.comm.allgather(
-            (mine, None if failure is None else f"{type(failure).__name__}: {failure}"))
-        failed = [r for r, (_, f) in enumerate(said) if f is not None]
-        if failed:
-            if isinstance(failure, TimeStepError):
-                raise failure
-            if failure is not None:
-                raise TimeStepError(f"{self.name}: the dt selection failed: "
-                                    f"{said[parallel.rank][1]}") from failure
-            raise TimeStepError(f"{self.name}: the dt selection failed on MPI rank "
-                                f"{failed[0]}: {said[failed[0]][1]}")
+        # a package by its label, anything else ("integrator", None) as it is
+        mine = []
+        for dt, who, why in votes:
+            plain = who is None or isinstance(who, str)
+            mine.append((dt, plain, who if plain else label(who), why))
         out = []
-        for k in range(len(votes)):
-            rank = min(range(len(said)), key=lambda r: (said[r][0][k][0], r))
-            dt, who, why = said[rank][0][k]
-            if isinstance(who, tuple):
-                who = (self._packages[who[0]] if rank == parallel.rank
-                       else _OnRank(f"{who[1]} on MPI rank {rank}"))
+        for local, ((dt, plain, who, why), rank) in zip(votes, self._rank_minima(failure,
+                                                                                 mine)):
+            if rank == parallel.rank:
+                who = local[1]
+            elif not plain:
+                who = _OnRank(f"{who} on MPI rank {rank}")
             out.append((dt, who, why))
         return out
 
