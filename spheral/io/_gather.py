@@ -91,10 +91,18 @@ def _agree(values, what):
     return values[0]
 
 
-def _row_list(name, lists):
-    """The node list of an integrator state key ``"<name>|<node list>"``, else None."""
-    head, sep, tail = name.rpartition("|")
-    return tail if sep and head and tail in lists else None
+def _follows(node, kind, k, lists, state):
+    """The node list whose nodes the rows of dataset ``k`` of ``node`` follow, else None:
+    a ``field`` entry's values, a ``field_list`` entry's dataset of each node list, an
+    integrator state array under a key ``"<name>|<node list>"``."""
+    if kind == "field" and k == "values":
+        return node.attrs.get("node_list")
+    if kind == "field_list":
+        return decode_name(k)
+    if state:
+        head, sep, tail = decode_name(k).rpartition("|")
+        return tail if sep and head and tail in lists else None
+    return None
 
 
 class _Rows:
@@ -121,9 +129,7 @@ def _merge(nodes, rows, what, lists, state=False):
     kind = first.attrs.get("kind")
     for k in first.data:
         parts = [n.data[k] for n in nodes]
-        nl = (first.attrs.get("node_list") if kind == "field" and k == "values" else
-              decode_name(k) if kind == "field_list" else
-              _row_list(decode_name(k), lists) if state else None)
+        nl = _follows(first, kind, k, lists, state)
         if nl is not None and nl in rows.counts and all(
                 p.ndim >= 1 and p.shape[0] == c for p, c in zip(parts, rows.counts[nl])):
             out.data[k] = np.ascontiguousarray(np.concatenate(parts)[rows.take[nl]])
@@ -141,9 +147,7 @@ def _split(node, rows, r, lists, kind=None, state=False):
     out.attrs.update(node.attrs)
     kind = node.attrs.get("kind", kind)
     for k, v in node.data.items():
-        nl = (node.attrs.get("node_list") if kind == "field" and k == "values" else
-              decode_name(k) if kind == "field_list" else
-              _row_list(decode_name(k), lists) if state else None)
+        nl = _follows(node, kind, k, lists, state)
         if nl is not None and nl in rows.counts and v.ndim >= 1 \
                 and v.shape[0] == rows.counts[nl][0]:
             out.data[k] = np.ascontiguousarray(v[rows.take[nl][r]])
