@@ -2,7 +2,8 @@
 
 The SPH package's pair passes (density, hydrodynamics, compatible energy, conduction) and
 the smoothing-scale moments run block by block on up to :func:`get_num_threads` threads
-(OpenMP, where the build had it; see :mod:`spheral._kernels._pair_blocks`). Their results
+(OpenMP, where the build had it; see :mod:`spheral._kernels._pair_blocks`), and so does the
+neighbour search (over runs of its cells, then over its blocks of owners). Their results
 are the same bit for bit for every thread count, so the count is only a matter of speed.
 
 The default is the number of cores this process may use (``os.sched_getaffinity``),

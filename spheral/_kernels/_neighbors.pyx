@@ -80,6 +80,15 @@ Ghost-ghost pairs are kept only when ``ghost_pairs`` is set. Scratch memory (rec
 tables, neighbourhoods, pair buckets) is kept between calls so that rebuilding every step
 reuses mapped pages; the returned arrays come from ``_neighbors_pool``.
 
+Threads
+-------
+With ``nthreads`` > 1 (and enough estimated pairs) the occupied cells are cut into runs of
+about equal node counts, several per thread, which the threads take in turn; each thread
+has its own neighbourhood, candidate buffers and pair sink, all with the same blocks of
+owners. The block sort then takes the blocks on the threads, each block reading its
+bucket of every sink and writing where the blocks before it end. Each pair is found from
+one cell and every block is sorted, so the arrays are the same for any thread count.
+
 Errors inside ``nogil`` code set a code and the offending flat index; the Python layer
 raises with the node list and node named.
 """
@@ -96,9 +105,10 @@ from spheral._kernels._neighbors_cells cimport (
     Sorted, sort_dense, sort_radix, BOX_FACTOR, LEV_BOX, LEV_HASH, MAX_LEVELS,
     W_R2F, W_E2F, W_FLF, W_KEYF, W_PERM, W_NODES, W_HS, W_E2S, W_CSTART, W_SCR, W_LST,
     W_BX, W_BY, W_BZ, W_BR2, W_BK, W_UX, W_UY, W_UZ, W_UR2, W_UK, W_TMP, W_ROWS, W_CHI,
-    W_CROW)
+    W_CROW, W_SPLIT, W_BOFF)
 from spheral._kernels._neighbors_sink cimport (
-    Sink, sink_reset, sink_free, sink_push, sink_new_chunk, sink_bucket_size, sink_finish)
+    Sink, sink_reset, sink_free, sink_push, sink_new_chunk, sink_bucket_size, sink_finish_block)
+from cython.parallel cimport prange, threadid
 
 cdef extern from *:
     """
@@ -350,6 +360,9 @@ cdef enum:
     HOOD_BINS = 16
     # pair lists at least this long are written with streaming stores (beyond cache)
     STREAM_PAIRS = 1 << 18
+    # most threads of one search, and the pieces of work each thread takes on average
+    MAX_THREADS = 64
+    CHUNKS_PER_THREAD = 8
 
 # error codes, mirrored in spheral/neighbors/search.py
 cdef enum:
@@ -368,8 +381,11 @@ cdef double PRUNE_SLACK = 1.0 + 1.0e-5
 cdef double REACH_MARGIN = 1.0e-5
 
 # Scratch memory and pair buckets kept between calls; a lock makes concurrent callers safe.
+# The shared arrays (flat order, sorted nodes, cells) are in _scratch; each thread of a
+# search has its own neighbourhood, candidates, pair sink and block-sort buffers.
 cdef Scratch _scratch
-cdef Sink _sink
+cdef Scratch _tscratch[MAX_THREADS]
+cdef Sink _tsink[MAX_THREADS]
 _ws_lock = threading.Lock()
 
 # Candidate selection of this processor (see sph_pick_select)
@@ -429,14 +445,20 @@ def release_workspace():
     """Free the scratch memory kept between calls of :func:`find_pairs` and the array pool."""
     with _ws_lock:
         scratch_free(&_scratch)
-        sink_free(&_sink)
+        for t in range(MAX_THREADS):
+            scratch_free(&_tscratch[t])
+            sink_free(&_tsink[t])
         release_pool()
 
 
 def workspace_bytes():
     """Bytes of scratch memory kept between calls of :func:`find_pairs`."""
-    return (scratch_bytes(&_scratch) + <size_t>_sink.pool_cap * 4 + <size_t>_sink.cnext_cap * 4
-            + <size_t>_sink.bcap * 24)
+    cdef size_t total = scratch_bytes(&_scratch)
+    cdef int t
+    for t in range(MAX_THREADS):
+        total += (scratch_bytes(&_tscratch[t]) + <size_t>_tsink[t].pool_cap * 4
+                  + <size_t>_tsink[t].cnext_cap * 4 + <size_t>_tsink[t].bcap * 24)
+    return total
 
 
 # -------------------------------------------------------------------------------------
@@ -769,7 +791,8 @@ cdef inline int _visit(Search* S, const Cells* C, Hood* B, int64_t ca, int64_t c
 # -------------------------------------------------------------------------------------
 
 cdef void _search(Search* S, Hood* B, const Grid* G, const Cells* C, const int64_t* occ,
-                  const uint64_t* occ_key, int64_t ncell) noexcept nogil:
+                  const uint64_t* occ_key, int64_t k0, int64_t k1) noexcept nogil:
+    # the pairs found from the occupied cells occ[k0:k1] (each pair is found from one cell)
     cdef int64_t k, c, q
     cdef int64_t cc[3]
     cdef int64_t nc[3]
@@ -787,7 +810,7 @@ cdef void _search(Search* S, Hood* B, const Grid* G, const Cells* C, const int64
     P.lookups = 0
     P.reads = 0
     P.probes = 0
-    for k in range(ncell):
+    for k in range(k0, k1):
         if S.err:
             break
         c = occ[k]
@@ -848,14 +871,17 @@ cdef void _search(Search* S, Hood* B, const Grid* G, const Cells* C, const int64
         _hood_bin_upper(B, C.r2max[c])
         if S.err == ERR_NONE and B.n > 0:
             _hood_pairs(S, B, C.start[c], C.start[c + 1], own)
-    S.probes = P
+    S.probes.lookups += P.lookups
+    S.probes.reads += P.reads
+    S.probes.probes += P.probes
 
 
-cdef int _sweep_1d(Search* S, const Cells* C, const int64_t* occ, int64_t ncell) noexcept nogil:
+cdef int _sweep_1d(Search* S, const Cells* C, const int64_t* occ, int64_t ncell, int64_t k0,
+                   int64_t k1) noexcept nogil:
     # 1D dense grid, every pair on the fast path: the forward neighbour of cell m is cell
     # m + 1, which follows it in sorted order, so the candidates of a node are the one run
     # of records after it up to the end of the next cell. No neighbourhood copies, no
-    # lookups; otherwise the same three loops as _hood_pairs.
+    # lookups; otherwise the same three loops as _hood_pairs. Cells occ[k0:k1] of ncell.
     cdef const Node* nd = S.nd
     cdef double* sc = S.scratch
     cdef int64_t* lst = S.lst
@@ -867,7 +893,9 @@ cdef int _sweep_1d(Search* S, const Cells* C, const int64_t* occ, int64_t ncell)
     cdef const int64_t* lim = K.lim
     cdef int shift = K.shift, jbits = K.jbits
     cdef int64_t lmask = K.lmask
-    for k in range(ncell):
+    if S.err:
+        return 1
+    for k in range(k0, k1):
         c = occ[k]
         e = C.start[c + 1]
         hi = C.start[c + 2] if k + 1 < ncell and occ[k + 1] == c + 1 else e
@@ -911,8 +939,14 @@ cdef int _sweep_1d(Search* S, const Cells* C, const int64_t* occ, int64_t ncell)
 # -------------------------------------------------------------------------------------
 
 def find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[::1] offsets,
-               const int64_t[::1] n_internal, const double[::1] extent, bint ghost_pairs):
+               const int64_t[::1] n_internal, const double[::1] extent, bint ghost_pairs,
+               int nthreads=1, int64_t pairs_per_thread=8192):
     """Unique interacting pairs over a flat node set; see the module docstring.
+
+    The search and the block sort run on up to ``nthreads`` threads (OpenMP, where the
+    build has it), at most one per ``pairs_per_thread`` estimated pairs. Every thread
+    count gives the same arrays: each pair is found from one cell whichever thread takes
+    it, and every block of owners is sorted.
 
     Returns ``(err, where, pi, pj, row_ptr, info)``. ``err`` is 0 on success, otherwise an
     error code (1 non-finite position, 2 unusable H, 3 out of memory, 4 too many nodes)
@@ -922,10 +956,24 @@ def find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[::1
     ``dense_cells`` (the one Morton-indexed table), ``box_levels`` / ``hashed_levels``
     (per-level tables otherwise), ``lookups``, ``table_reads`` and ``probes`` (cell
     lookups, those inside their level's box, table entries read), ``pair_blocks``,
-    ``pool_growths`` and ``seconds`` by phase.
+    ``pool_growths``, ``threads`` and ``seconds`` by phase.
     """
     with _ws_lock:
-        return _find_pairs(x, H, offsets, n_internal, extent, ghost_pairs)
+        return _find_pairs(x, H, offsets, n_internal, extent, ghost_pairs, nthreads,
+                           pairs_per_thread)
+
+
+cdef void _split_cells(const Cells* C, const int64_t* occ, int64_t ncell, int64_t N,
+                       int64_t nchunk, int64_t* bounds) noexcept nogil:
+    # bounds[q]:bounds[q + 1] (q < nchunk) are runs of occupied cells holding about equal
+    # numbers of nodes (records of a cell follow those of the cells before it)
+    cdef int64_t k = 0, q
+    bounds[0] = 0
+    for q in range(1, nchunk):
+        while k < ncell and C.start[occ[k]] < (N * q) // nchunk:
+            k += 1
+        bounds[q] = k
+    bounds[nchunk] = ncell
 
 
 cdef int _bit_length(uint64_t v) noexcept nogil:
@@ -1035,14 +1083,21 @@ cdef int _gather_aniso(const double[:, ::1] H, const double* e2f, const Sorted* 
     return 0
 
 
-cdef int _plan_sink(const Sorted* T, int64_t N, int dim) noexcept nogil:
+cdef double _pairs_per_node(const Sorted* T, int64_t N, int dim) noexcept nogil:
+    # estimated from the cell populations (half a ball over a cell's volume, times the
+    # nodes in the cell)
+    cdef double cd = 2.094 if dim == 3 else (1.571 if dim == 2 else 1.0)
+    return cd * T.sum_n2 / <double>N + 0.5
+
+
+cdef int _plan_sinks(const Sorted* T, int64_t N, int dim, int nsinks) noexcept nogil:
     # Owners go to blocks of 2^shift flat indices holding about BLOCK_PAIRS pairs, in
     # chunks of about a quarter of a block; an entry holds the owner's place in its block
-    # and the partner in 32 bits. Pairs per node are estimated from the cell populations
-    # (half a ball over a cell's volume, times the nodes in the cell); the pool grows if
-    # the estimate is short.
-    cdef double cd = 2.094 if dim == 3 else (1.571 if dim == 2 else 1.0)
-    cdef double ppn = cd * T.sum_n2 / <double>N + 0.5
+    # and the partner in 32 bits. Each of the ``nsinks`` sinks (one per thread) has the
+    # same blocks and room for its share of the estimated pairs; a pool grows if its
+    # estimate is short.
+    cdef double ppn = _pairs_per_node(T, N, dim)
+    cdef int t
     cdef int jbits = _bit_length(<uint64_t>(N - 1)) if N > 1 else 1
     cdef int shift = 1
     cdef int64_t chunk = 256
@@ -1050,22 +1105,25 @@ cdef int _plan_sink(const Sorted* T, int64_t N, int dim) noexcept nogil:
         shift += 1
     while chunk < SINK_CHUNK and 8 * chunk <= ppn * ((<int64_t>1) << shift):
         chunk *= 2
-    return sink_reset(&_sink, N, shift, jbits, chunk, <int64_t>(ppn * N * 1.2))
+    for t in range(nsinks):
+        if sink_reset(&_tsink[t], N, shift, jbits, chunk, <int64_t>(ppn * N * 1.2) // nsinks):
+            return 1
+    return 0
 
 
-cdef int _hood_buffers(Hood* B, Hood* U, int64_t N) noexcept nogil:
+cdef int _hood_buffers(Scratch* W, Hood* B, Hood* U, int64_t N) noexcept nogil:
     # a cell's neighbourhood and the staging area of its upper layer, each at most N
-    # entries (the caller passes a tighter bound)
-    B.X = <double*>scratch_get(&_scratch, W_BX, N, sizeof(double))
-    B.Y = <double*>scratch_get(&_scratch, W_BY, N, sizeof(double))
-    B.Z = <double*>scratch_get(&_scratch, W_BZ, N, sizeof(double))
-    B.R2 = <double*>scratch_get(&_scratch, W_BR2, N, sizeof(double))
-    B.okey = <int64_t*>scratch_get(&_scratch, W_BK, N, sizeof(int64_t))
-    U.X = <double*>scratch_get(&_scratch, W_UX, N, sizeof(double))
-    U.Y = <double*>scratch_get(&_scratch, W_UY, N, sizeof(double))
-    U.Z = <double*>scratch_get(&_scratch, W_UZ, N, sizeof(double))
-    U.R2 = <double*>scratch_get(&_scratch, W_UR2, N, sizeof(double))
-    U.okey = <int64_t*>scratch_get(&_scratch, W_UK, N, sizeof(int64_t))
+    # entries (the caller passes a tighter bound), in one thread's scratch W
+    B.X = <double*>scratch_get(W, W_BX, N, sizeof(double))
+    B.Y = <double*>scratch_get(W, W_BY, N, sizeof(double))
+    B.Z = <double*>scratch_get(W, W_BZ, N, sizeof(double))
+    B.R2 = <double*>scratch_get(W, W_BR2, N, sizeof(double))
+    B.okey = <int64_t*>scratch_get(W, W_BK, N, sizeof(int64_t))
+    U.X = <double*>scratch_get(W, W_UX, N, sizeof(double))
+    U.Y = <double*>scratch_get(W, W_UY, N, sizeof(double))
+    U.Z = <double*>scratch_get(W, W_UZ, N, sizeof(double))
+    U.R2 = <double*>scratch_get(W, W_UR2, N, sizeof(double))
+    U.okey = <int64_t*>scratch_get(W, W_UK, N, sizeof(int64_t))
     B.up = U
     B.nflat = 0
     return (B.X == NULL or B.Y == NULL or B.Z == NULL or B.R2 == NULL or B.okey == NULL
@@ -1073,13 +1131,16 @@ cdef int _hood_buffers(Hood* B, Hood* U, int64_t N) noexcept nogil:
 
 
 cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[::1] offsets,
-                 const int64_t[::1] n_internal, const double[::1] extent, bint ghost_pairs):
+                 const int64_t[::1] n_internal, const double[::1] extent, bint ghost_pairs,
+                 int nthreads, int64_t pairs_per_thread):
     cdef int64_t N = x.shape[0]
     cdef int dim = <int>x.shape[1]
     cdef int nlists = <int>extent.shape[0]
-    cdef int64_t k, npairs = 0, maxb = 0, nb, cap
+    cdef int64_t k, npairs = 0, maxb = 0, nb, cap, est, nchunk = 1, q
     cdef int64_t where = -1
-    cdef int err = ERR_NONE, kinds = 0, nhi_bits = 0
+    cdef int err = ERR_NONE, kinds = 0, nhi_bits = 0, nt = 1, t, one_d = 0, stream
+    cdef int64_t* bounds = NULL
+    cdef int64_t* boff = NULL
     cdef double r2range[2]
     cdef double tm[7]
     cdef double* R2f
@@ -1090,8 +1151,13 @@ cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[:
     cdef Sorted T
     cdef Cells C
     cdef Search S
-    cdef Hood B
-    cdef Hood U
+    cdef Search Ws[MAX_THREADS]
+    cdef Hood Bs[MAX_THREADS]
+    cdef Hood Us[MAX_THREADS]
+    cdef uint32_t* tmps[MAX_THREADS]
+    cdef uint32_t* rowss[MAX_THREADS]
+    cdef int64_t* chis[MAX_THREADS]
+    cdef int64_t* crows[MAX_THREADS]
 
     if dim < 1 or dim > 3:
         raise ValueError("find_pairs: dim must be 1, 2 or 3")
@@ -1139,30 +1205,69 @@ cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[:
             S.dim = dim
             S.N = N
             S.ghost_pairs = ghost_pairs
-            S.sink = &_sink
+            # threads: at most one per pairs_per_thread estimated pairs
+            est = <int64_t>(_pairs_per_node(&T, N, dim) * N)
+            nt = nthreads if nthreads < MAX_THREADS else MAX_THREADS
+            if pairs_per_thread > 0 and est // pairs_per_thread < nt:
+                nt = <int>(est // pairs_per_thread)
+            nt = nt if nt > 1 else 1
+            nchunk = nt * CHUNKS_PER_THREAD if nt > 1 else 1
+            bounds = <int64_t*>scratch_get(&_scratch, W_SPLIT, nchunk + 1, sizeof(int64_t))
             # a neighbourhood holds at most the 3^d cells around a cell on each level, so
             # it (and the candidates of one node) fits in that many of the fullest cells
             cap = T.max_cell * G.nlev * (27 if dim == 3 else (9 if dim == 2 else 3))
             cap = (cap if cap < N else N) + 1
-            S.scratch = <double*>scratch_get(&_scratch, W_SCR, cap, sizeof(double))
-            S.lst = <int64_t*>scratch_get(&_scratch, W_LST, cap + 4, sizeof(int64_t))
-            if (S.scratch == NULL or S.lst == NULL or _plan_sink(&T, N, dim)
-                    or _hood_buffers(&B, &U, cap)):
+            if bounds == NULL or _plan_sinks(&T, N, dim, nt):
                 err = ERR_MEMORY
+            for t in range(nt):
+                if err:
+                    break
+                Ws[t] = S
+                Ws[t].sink = &_tsink[t]
+                Ws[t].scratch = <double*>scratch_get(&_tscratch[t], W_SCR, cap, sizeof(double))
+                Ws[t].lst = <int64_t*>scratch_get(&_tscratch[t], W_LST, cap + 4, sizeof(int64_t))
+                if (Ws[t].scratch == NULL or Ws[t].lst == NULL
+                        or _hood_buffers(&_tscratch[t], &Bs[t], &Us[t], cap)):
+                    err = ERR_MEMORY
         tm[3] = now_seconds()
         if err == ERR_NONE:
-            if dim == 1 and C.dense and not (kinds & FLAG_ANISO) and (
-                    ghost_pairs or not (kinds & FLAG_GHOST)):
-                _sweep_1d(&S, &C, T.occ, T.ncell)
+            one_d = dim == 1 and C.dense and not (kinds & FLAG_ANISO) and (
+                ghost_pairs or not (kinds & FLAG_GHOST))
+            _split_cells(&C, T.occ, T.ncell, N, nchunk, bounds)
+            if nt > 1:
+                for q in prange(nchunk, num_threads=nt, schedule="dynamic", chunksize=1):
+                    t = threadid()
+                    if one_d:
+                        _sweep_1d(&Ws[t], &C, T.occ, T.ncell, bounds[q], bounds[q + 1])
+                    else:
+                        _search(&Ws[t], &Bs[t], &G, &C, T.occ, T.occ_key, bounds[q],
+                                bounds[q + 1])
+            elif one_d:
+                _sweep_1d(&Ws[0], &C, T.occ, T.ncell, 0, T.ncell)
             else:
-                _search(&S, &B, &G, &C, T.occ, T.occ_key, T.ncell)
-            err = S.err
+                _search(&Ws[0], &Bs[0], &G, &C, T.occ, T.occ_key, 0, T.ncell)
+            for t in range(nt):
+                err = Ws[t].err if err == ERR_NONE else err
+                S.tests += Ws[t].tests
+                S.probes.lookups += Ws[t].probes.lookups
+                S.probes.reads += Ws[t].probes.reads
+                S.probes.probes += Ws[t].probes.probes
         if err == ERR_NONE:
-            for k in range(_sink.nbucket):
-                nb = sink_bucket_size(&_sink, k)
-                npairs += nb
-                if nb > maxb:
-                    maxb = nb
+            # where each block's pairs start in the output
+            boff = <int64_t*>scratch_get(&_scratch, W_BOFF, _tsink[0].nbucket + 1,
+                                         sizeof(int64_t))
+            if boff == NULL:
+                err = ERR_MEMORY
+            else:
+                boff[0] = 0
+                for k in range(_tsink[0].nbucket):
+                    nb = 0
+                    for t in range(nt):
+                        nb += sink_bucket_size(&_tsink[t], k)
+                    boff[k + 1] = boff[k] + nb
+                    if nb > maxb:
+                        maxb = nb
+                npairs = boff[_tsink[0].nbucket]
         tm[4] = now_seconds()
     if err:
         return err, where, None, None, None, {}
@@ -1173,32 +1278,45 @@ cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[:
     cdef int64_t[::1] pi = pi_a
     cdef int64_t[::1] pj = pj_a
     cdef int64_t[::1] ptr = ptr_a
-    cdef uint32_t* tmp
-    cdef uint32_t* rows
-    cdef int64_t* chi
-    cdef int64_t* crow
+    cdef int64_t* ppi = &pi[0] if npairs > 0 else NULL
+    cdef int64_t* ppj = &pj[0] if npairs > 0 else NULL
+    cdef int64_t* pptr = &ptr[0]
+    cdef int64_t nbucket = _tsink[0].nbucket
     with nogil:
         tm[5] = now_seconds()
         # top-bits pass: about 8 entries of a block per bin
-        nhi_bits = 4 if _sink.jbits > 4 else _sink.jbits
-        while (nhi_bits < 11 and nhi_bits < _sink.jbits
-               and (8 << nhi_bits) < npairs // _sink.nbucket):
+        nhi_bits = 4 if _tsink[0].jbits > 4 else _tsink[0].jbits
+        while (nhi_bits < 11 and nhi_bits < _tsink[0].jbits
+               and (8 << nhi_bits) < npairs // nbucket):
             nhi_bits += 1
-        tmp = <uint32_t*>scratch_get(&_scratch, W_TMP, maxb, sizeof(uint32_t))
-        rows = <uint32_t*>scratch_get(&_scratch, W_ROWS, maxb, sizeof(uint32_t))
-        chi = <int64_t*>scratch_get(&_scratch, W_CHI, ((<int64_t>1) << nhi_bits) + 1,
-                                    sizeof(int64_t))
-        crow = <int64_t*>scratch_get(&_scratch, W_CROW, _sink.lmask + 2, sizeof(int64_t))
-        if tmp == NULL or rows == NULL or chi == NULL or crow == NULL:
-            err = ERR_MEMORY
-        else:
-            sink_finish(&_sink, N, nhi_bits, &pi[0] if npairs > 0 else NULL,
-                        &pj[0] if npairs > 0 else NULL, &ptr[0], tmp, rows, chi, crow,
-                        npairs >= STREAM_PAIRS)
+        for t in range(nt):
+            tmps[t] = <uint32_t*>scratch_get(&_tscratch[t], W_TMP, maxb, sizeof(uint32_t))
+            rowss[t] = <uint32_t*>scratch_get(&_tscratch[t], W_ROWS, maxb, sizeof(uint32_t))
+            chis[t] = <int64_t*>scratch_get(&_tscratch[t], W_CHI, ((<int64_t>1) << nhi_bits) + 1,
+                                            sizeof(int64_t))
+            crows[t] = <int64_t*>scratch_get(&_tscratch[t], W_CROW, _tsink[0].lmask + 2,
+                                             sizeof(int64_t))
+            if tmps[t] == NULL or rowss[t] == NULL or chis[t] == NULL or crows[t] == NULL:
+                err = ERR_MEMORY
+        if err == ERR_NONE:
+            stream = npairs >= STREAM_PAIRS
+            pptr[0] = 0
+            if nt > 1 and nbucket > 1:
+                for k in prange(nbucket, num_threads=nt, schedule="dynamic", chunksize=1):
+                    t = threadid()
+                    sink_finish_block(_tsink, nt, k, N, nhi_bits, ppi, ppj, pptr, boff[k],
+                                      tmps[t], rowss[t], chis[t], crows[t], stream)
+            else:
+                for k in range(nbucket):
+                    sink_finish_block(_tsink, nt, k, N, nhi_bits, ppi, ppj, pptr, boff[k],
+                                      tmps[0], rowss[0], chis[0], crows[0], stream)
         tm[6] = now_seconds()
     if err:
         return err, -1, None, None, None, {}
     cdef int nbox_lev = 0, nhash_lev = 0
+    cdef int64_t growths = 0
+    for t in range(nt):
+        growths += _tsink[t].ngrow
     if not C.dense:
         for k in range(MAX_LEVELS):
             nbox_lev += C.lev[k].kind == LEV_BOX
@@ -1209,7 +1327,8 @@ cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[:
         "box_levels": nbox_lev, "hashed_levels": nhash_lev,
         "lookups": S.probes.lookups, "table_reads": S.probes.reads,
         "probes": S.probes.probes,
-        "pair_blocks": _sink.nbucket, "pool_growths": _sink.ngrow,
+        "pair_blocks": nbucket, "pool_growths": growths,
+        "threads": nt,
         "seconds": {"supports": tm[1] - tm[0], "sort": tm[2] - tm[1], "setup": tm[3] - tm[2],
                     "search": tm[4] - tm[3], "finish": tm[6] - tm[5]},
     }

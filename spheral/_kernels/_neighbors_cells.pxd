@@ -74,12 +74,14 @@ cdef enum:
 # Scratch memory kept between calls
 # -------------------------------------------------------------------------------------
 
-# Buffers by role: flat-order arrays, sorted nodes, cell tables, then the search's
-# neighbourhoods and the block sort of _neighbors_sink.pxd.
+# Buffers by role: flat-order arrays, sorted nodes, cell tables, the split of the cells
+# between threads and the blocks' output offsets, then the search's neighbourhoods and the
+# block sort of _neighbors_sink.pxd (those last ones once per thread).
 cdef enum:
     W_R2F, W_E2F, W_FLF, W_KEYF, W_PERM, W_TK, W_TV, W_CNT,
     W_NODES, W_HS, W_E2S,
     W_CSTART, W_CFLAG, W_CR2, W_OCC, W_OKEYC, W_HK, W_BOXT,
+    W_SPLIT, W_BOFF,
     W_SCR, W_LST, W_BX, W_BY, W_BZ, W_BR2, W_BK, W_UX, W_UY, W_UZ, W_UR2, W_UK,
     W_TMP, W_ROWS, W_CHI, W_CROW,
     W_COUNT

@@ -10,8 +10,11 @@
 # one pool (``pool[c * chunk : (c + 1) * chunk]`` is chunk c, ``cnext[c]`` the next chunk of
 # the same bucket), so no pass is needed to count bucket sizes first.
 #
-# A block's pairs (about BLOCK_PAIRS entries) fit in L2, so :func:`sink_finish` sorts each
-# block in cache: an entry orders like its pair, and two counting passes
+# A search on several threads gives each thread a sink of its own, all with the same
+# blocks; a block's entries are then its buckets in every sink.
+#
+# A block's pairs (about BLOCK_PAIRS entries) fit in L2, so :func:`sink_finish_block` sorts
+# each block in cache: an entry orders like its pair, and two counting passes
 #
 #   1. by the top bits of j (stable), then
 #   2. by i - block start (stable),
@@ -19,7 +22,8 @@
 # leave only inversions between entries of one row with equal top bits, which one
 # insertion pass over the block removes. Rows of the same block are contiguous in the
 # output and blocks follow each other, so pi, pj and the row pointer are written front to
-# back.
+# back, and blocks are independent once each knows where its output starts (the threads
+# of the finish take blocks in any order).
 #
 # The pool and per-bucket arrays live in module memory kept between calls (see
 # _neighbors.pyx) so rebuilding connectivity every step reuses mapped pages.
@@ -196,35 +200,42 @@ cdef inline void _sort_u32(uint32_t* a, int64_t n) noexcept nogil:
             a[k + 1] = v
 
 
-cdef inline void sink_finish(const Sink* K, int64_t n_nodes, int nhi_bits, int64_t* pi,
-                             int64_t* pj, int64_t* ptr, uint32_t* tmp, uint32_t* rows,
-                             int64_t* chi, int64_t* crow, int stream) noexcept nogil:
-    """Write the sorted pairs (pi, pj) and the row pointer ptr (n_nodes + 1).
+cdef inline void sink_finish_block(const Sink* Ks, int nsinks, int64_t b, int64_t n_nodes,
+                                   int nhi_bits, int64_t* pi, int64_t* pj, int64_t* ptr,
+                                   int64_t out, uint32_t* tmp, uint32_t* rows, int64_t* chi,
+                                   int64_t* crow, int stream) noexcept nogil:
+    """Write block ``b``'s sorted pairs to ``pi[out:]``, ``pj[out:]`` and its rows of the row
+    pointer ``ptr`` (``ptr[0] = 0`` is the caller's).
 
-    An entry ``il << jbits | j`` orders exactly like the pair (base + il, j), so a block is
-    sorted once its entries are: a stable counting pass by the top ``nhi_bits`` bits of j
-    (pool -> tmp, counting the rows on the way: the entries are then in no particular
-    row order, so no counter is incremented twice in a row), a stable one by il (tmp ->
-    rows), and an insertion pass over the block for the few pairs of a row that share
-    those top bits. ``tmp`` and ``rows`` hold the largest bucket, ``chi`` 2^nhi_bits + 1
-    and ``crow`` 2^shift + 1 entries. With ``stream`` pi and pj are written with streaming
-    stores (outputs larger than cache).
+    The block's entries are bucket ``b`` of each of the ``nsinks`` sinks ``Ks`` (one per
+    thread of the search, all reset alike). An entry ``il << jbits | j`` orders exactly like
+    the pair (base + il, j), so a block is sorted once its entries are: a stable counting
+    pass by the top ``nhi_bits`` bits of j (pool -> tmp, counting the rows on the way: the
+    entries are then in no particular row order, so no counter is incremented twice in a
+    row), a stable one by il (tmp -> rows), and an insertion pass over the block for the
+    few pairs of a row that share those top bits. The pairs are unique, so the result does
+    not depend on which sink found which pair. ``tmp`` and ``rows`` hold the block, ``chi``
+    2^nhi_bits + 1 and ``crow`` 2^shift + 1 entries. With ``stream`` pi and pj are written
+    with streaming stores (outputs larger than cache), fenced before returning.
     """
-    cdef int64_t b, c, t, e0, e1, M, base, nn, il, out = 0, k, nhi
+    cdef const Sink* K = Ks
+    cdef int64_t c, t, e0, e1, M, base, nn, il, k, nhi
+    cdef int s
     cdef uint32_t e
     cdef int jb = K.jbits, jshift = K.jbits - nhi_bits
     cdef uint32_t jmask = <uint32_t>(((<uint64_t>1) << K.jbits) - 1)
-    cdef const uint32_t* pool = K.pool
+    cdef const uint32_t* pool
     nhi = (<int64_t>1) << nhi_bits
-    ptr[0] = 0
-    for b in range(K.nbucket):
-        base = b << K.shift
-        nn = K.lmask + 1
-        if base + nn > n_nodes:
-            nn = n_nodes - base
-        memset(crow, 0, (nn + 1) * sizeof(int64_t))
-        memset(chi, 0, (nhi + 1) * sizeof(int64_t))
-        M = 0
+    base = b << K.shift
+    nn = K.lmask + 1
+    if base + nn > n_nodes:
+        nn = n_nodes - base
+    memset(crow, 0, (nn + 1) * sizeof(int64_t))
+    memset(chi, 0, (nhi + 1) * sizeof(int64_t))
+    M = 0
+    for s in range(nsinks):
+        K = Ks + s
+        pool = K.pool
         c = K.head[b]
         while c >= 0:
             e0 = c * K.chunk
@@ -233,8 +244,11 @@ cdef inline void sink_finish(const Sink* K, int64_t n_nodes, int nhi_bits, int64
                 chi[((pool[t] & jmask) >> jshift) + 1] += 1
             M += e1 - e0
             c = K.cnext[c]
-        for k in range(nhi):
-            chi[k + 1] += chi[k]
+    for k in range(nhi):
+        chi[k + 1] += chi[k]
+    for s in range(nsinks):
+        K = Ks + s
+        pool = K.pool
         c = K.head[b]
         while c >= 0:
             e0 = c * K.chunk
@@ -246,26 +260,24 @@ cdef inline void sink_finish(const Sink* K, int64_t n_nodes, int nhi_bits, int64
                 chi[k] += 1
                 crow[(e >> jb) + 1] += 1
             c = K.cnext[c]
-        # row starts in the block: crow[il] is the start of row base + il
-        crow[0] = 0
-        for il in range(nn):
-            crow[il + 1] += crow[il]
-            ptr[base + il + 1] = out + crow[il + 1]
-        for t in range(M):
-            e = tmp[t]
-            il = <int64_t>(e >> jb)
-            rows[crow[il]] = e
-            crow[il] += 1
-        _sort_u32(rows, M)
-        # The block was assembled in cache (the output pages are not: scattering into
-        # them would stall on a miss per line); write pi and pj front to back, four
-        # entries per step. Ordinary stores ask for their lines ahead: after other work
-        # has evicted the output from L2 (it is the memory of the previous build's pair
-        # list, from the pool) the reads of those lines otherwise wait one by one.
-        if stream:
-            stream_pairs(rows, M, jb, base, pi + out, pj + out)
-        else:
-            store_pairs(rows, M, jb, base, pi + out, pj + out)
-        out += M
+    # row starts in the block: crow[il] is the start of row base + il
+    crow[0] = 0
+    for il in range(nn):
+        crow[il + 1] += crow[il]
+        ptr[base + il + 1] = out + crow[il + 1]
+    for t in range(M):
+        e = tmp[t]
+        il = <int64_t>(e >> jb)
+        rows[crow[il]] = e
+        crow[il] += 1
+    _sort_u32(rows, M)
+    # The block was assembled in cache (the output pages are not: scattering into
+    # them would stall on a miss per line); write pi and pj front to back, four
+    # entries per step. Ordinary stores ask for their lines ahead: after other work
+    # has evicted the output from L2 (it is the memory of the previous build's pair
+    # list, from the pool) the reads of those lines otherwise wait one by one.
     if stream:
+        stream_pairs(rows, M, jb, base, pi + out, pj + out)
         stream_fence()
+    else:
+        store_pairs(rows, M, jb, base, pi + out, pj + out)

@@ -6,7 +6,7 @@
 from libc.string cimport memset
 from libc.math cimport sqrt, cos, acos, isfinite
 from libc.stdint cimport int64_t, int32_t, uint32_t, uint64_t, uint8_t
-from posix.time cimport clock_gettime, timespec, CLOCK_THREAD_CPUTIME_ID
+from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 cdef extern from *:
     """
@@ -157,7 +157,8 @@ cdef enum:
 
 cdef inline double now_seconds() noexcept nogil:
     cdef timespec ts
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts)
+    # wall time: the search and the finish may run on several threads
+    clock_gettime(CLOCK_MONOTONIC, &ts)
     return ts.tv_sec + 1e-9 * ts.tv_nsec
 
 

@@ -8,6 +8,7 @@ codes into :class:`~spheral.errors.NeighborError` naming the node list and node 
 
 import numpy as np
 
+from .. import threads
 from ..errors import NeighborError
 from .._kernels import _neighbors as _kn
 from .._kernels import _neighbors_csr as _kcsr
@@ -98,9 +99,13 @@ def find_pairs(flat, ghost_pairs=False):
     Pairs are unique, sorted by (i, j) in flat numbering; ``i`` is the internal node of an
     internal-ghost pair and otherwise the smaller index. Ghost-ghost pairs only when
     ``ghost_pairs``. ``row_ptr[f]:row_ptr[f+1]`` indexes the pairs whose ``i`` is ``f``.
+    The search runs on up to :func:`spheral.threads.get_num_threads` threads, one per
+    :data:`~spheral.threads.PAIRS_PER_THREAD` estimated pairs, with the same result on any
+    count.
     """
     err, where, pi, pj, ptr, info = _kn.find_pairs(
-        flat.x, flat.H, flat.offsets, flat.n_internal, flat.extent, bool(ghost_pairs))
+        flat.x, flat.H, flat.offsets, flat.n_internal, flat.extent, bool(ghost_pairs),
+        threads.get_num_threads(), threads.PAIRS_PER_THREAD)
     if err == 0:
         return pi, pj, ptr, info
     if err == _ERR_POSITION:

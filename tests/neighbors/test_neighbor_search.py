@@ -290,3 +290,69 @@ def test_pooled_memory_is_reused_and_released(rng):
     release_workspace()
     assert pool.pool_bytes() == 0
     assert np.array_equal(i2, ref[0])                  # live arrays are not affected
+
+
+def _threaded_cases(dim, rng):
+    """Flat node sets that reach each path of the search: the 1D sweep and the dense table
+    (uniform h), several levels (graded h), the exact anisotropic test, ghosts with and
+    without ghost-ghost pairs, and two node lists."""
+    n = N_BY_DIM[dim]
+    x = rng.random((n, dim))
+    uniform = _flat(x, isotropic_H(np.full(n, 1.3 * n ** (-1.0 / dim)), dim), 2.0)
+    graded = _flat(x, isotropic_H(2.0 * n ** (-1.0 / dim) * 30.0 ** (x[:, 0] - 1.0), dim), 2.0)
+    aniso = _flat(x, random_spd_H(rng, n, dim, 0.5 * n ** (-1.0 / dim), 2.0 * n ** (-1.0 / dim)),
+                  2.0)
+    m = n // 3                                  # the second list's last m nodes are ghosts
+    H = isotropic_H(np.full(n, 1.3 * n ** (-1.0 / dim)), dim).reshape(n, dim * dim)
+    two = FlatNodes(np.ascontiguousarray(x), np.ascontiguousarray(H),
+                    np.array([0, n // 2, n], np.int64), np.array([n // 2, n - n // 2 - m], np.int64),
+                    np.array([0, m], np.int64), np.array([2.0, 2.5]), ("a", "b"), dim)
+    return {"uniform": uniform, "graded": graded, "anisotropic": aniso, "ghosts": two}
+
+
+@pytest.mark.parametrize("ghost_pairs", [False, True])
+def test_any_thread_count_finds_the_same_arrays(dim, rng, ghost_pairs):
+    # the search and the block sort on 1, 2 and 3 threads (at least one thread per 64
+    # estimated pairs, so that every count starts): the same pairs, order and row pointer,
+    # and the same work counted
+    from spheral._kernels import _neighbors as _kn
+
+    for name, f in _threaded_cases(dim, rng).items():
+        runs = []
+        for nt in (1, 2, 3):
+            out = _kn.find_pairs(f.x, f.H, f.offsets, f.n_internal, f.extent, ghost_pairs,
+                                 nt, 64)
+            assert out[0] == 0, name
+            assert out[5]["threads"] == nt, name
+            runs.append(out)
+        for out in runs[1:]:
+            for a, b in zip(runs[0][2:5], out[2:5]):
+                assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+            for key in ("tests", "lookups", "probes", "pairs"):
+                assert out[5][key] == runs[0][5][key], (name, key)
+    # and the threaded arrays are the pairs
+    f = _threaded_cases(dim, rng)["anisotropic"]
+    i, j, ptr, _ = find_pairs(f)
+    bi, bj = brute_pairs(f.x, f.H.reshape(-1, dim, dim), np.full(f.x.shape[0], 2.0))
+    assert as_set(i, j) == as_set(bi, bj)
+
+
+def test_the_search_takes_the_process_thread_count(monkeypatch, rng):
+    from spheral import threads
+
+    n = 3000
+    x = rng.random((n, 2))
+    f = _flat(x, isotropic_H(np.full(n, 1.3 / np.sqrt(n)), 2), 2.0)
+    before = threads.get_num_threads()
+    try:
+        monkeypatch.setattr(threads, "PAIRS_PER_THREAD", 64)
+        threads.set_num_threads(2)
+        assert find_pairs(f)[3]["threads"] == 2
+        threads.set_num_threads(1)
+        assert find_pairs(f)[3]["threads"] == 1
+        # too few pairs for a second thread
+        monkeypatch.setattr(threads, "PAIRS_PER_THREAD", 10 ** 9)
+        threads.set_num_threads(2)
+        assert find_pairs(f)[3]["threads"] == 1
+    finally:
+        threads.set_num_threads(before)
