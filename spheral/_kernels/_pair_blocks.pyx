@@ -29,6 +29,7 @@
 
 from libc.stdint cimport int64_t, uint64_t
 from libc.stdlib cimport malloc, free, calloc
+from cython.parallel cimport prange, threadid
 
 import numpy as np
 
@@ -56,43 +57,120 @@ def openmp():
 
 cdef enum:
     _MAX_COLOURS = 64           # a bit per colour; more: no schedule (one unblocked pass)
+    _TOUCH_CAP = 16             # row blocks of a block's writes kept per block (else again)
+
+
+cdef Py_ssize_t _touched(const int64_t* pj, const unsigned char* ghost, Py_ssize_t k0,
+                         Py_ssize_t k1, Py_ssize_t b, Py_ssize_t S, int64_t* stamp,
+                         int64_t* out, Py_ssize_t cap) noexcept nogil:
+    # the row blocks block b's pairs k0 .. k1 - 1 write (its own, and those of its summed
+    # j) into out, each once (stamp: per row block, the last block that listed it); their
+    # number, or -1 when there are more than cap
+    cdef Py_ssize_t k, nt = 1
+    cdef int64_t j, r
+    stamp[b] = b
+    out[0] = b
+    for k in range(k0, k1):
+        j = pj[k]
+        if ghost[j]:
+            continue
+        r = j // S
+        if stamp[r] != b:
+            if nt == cap:
+                return -1
+            stamp[r] = b
+            out[nt] = r
+            nt += 1
+    return nt
+
+
+cdef Py_ssize_t _first_at_least(const int64_t* pi, Py_ssize_t n, int64_t v) noexcept nogil:
+    # the first k with pi[k] >= v in the sorted pi[0:n] (n when none)
+    cdef Py_ssize_t lo = 0, hi = n, mid
+    while lo < hi:
+        mid = lo + (hi - lo) // 2
+        if pi[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+cdef int _scan(const int64_t* pi, const int64_t* pj, const unsigned char* ghost,
+               Py_ssize_t n, Py_ssize_t k0, Py_ssize_t k1, int64_t* hist,
+               int64_t* longest) noexcept nogil:
+    # pairs k0 .. k1 - 1: 1 when they cannot be blocked (see pair_blocks), else the
+    # histogram of the summed pairs' spans j - i by octave and the longest span of each
+    # octave
+    cdef Py_ssize_t k
+    cdef int64_t i, j, span
+    cdef int bit
+    for k in range(k0, k1):
+        i = pi[k]
+        j = pj[k]
+        if (k > 0 and i < pi[k - 1]) or i < 0 or i >= n or j < 0 or j >= n or ghost[i]:
+            return 1
+        if not ghost[j]:
+            if j <= i:
+                return 1
+            span = j - i
+            bit = sph_log2(span)
+            hist[bit] += 1
+            if span > longest[bit]:
+                longest[bit] = span
+    return 0
 
 
 def pair_blocks(const int64_t[::1] pi, const int64_t[::1] pj, const unsigned char[::1] ghost,
-                Py_ssize_t min_rows=MIN_ROWS):
+                Py_ssize_t min_rows=MIN_ROWS, int nthreads=1):
     """The schedule of the blocked passes (int64 array, see the module header), or None
     when the pairs cannot be blocked: a pair whose i is a ghost (ghost-ghost
     connectivity), pairs not sorted by i, a summed j not above its i, or more than 64
     colours.
 
-    ``ghost`` (uint8, one per row) is 1 for the rows that take no pair sums.
+    ``ghost`` (uint8, one per row) is 1 for the rows that take no pair sums. The scan of
+    the pairs runs on up to ``nthreads`` threads; the schedule is the same for any count.
     """
     cdef Py_ssize_t npairs = pi.shape[0], n = ghost.shape[0], k, b, nb, S, c, t, r
-    cdef int64_t i, j, prev = -1, span
+    cdef Py_ssize_t nchunk = nthreads if nthreads > 1 and npairs > 0 else 1
+    cdef int64_t i, j
     cdef bint ok = True
     cdef int64_t hist[64]
+    cdef int64_t longest[64]
     cdef int64_t summed = 0, acc = 0, q = 1, nc = 0
     cdef int bit
     if pj.shape[0] != npairs:
         raise ValueError(f"pair_blocks: pi has {npairs} pairs, pj {pj.shape[0]}")
     if min_rows < 1:
         raise ValueError(f"pair_blocks: min_rows must be >= 1, got {min_rows}")
-    for bit in range(64):
-        hist[bit] = 0
+    cdef int64_t* chist = <int64_t*> calloc(2 * 64 * nchunk, sizeof(int64_t))
+    cdef int* cbad = <int*> calloc(nchunk, sizeof(int))
+    if chist == NULL or cbad == NULL:
+        free(chist)
+        free(cbad)
+        raise MemoryError("pair_blocks: cannot allocate the scan scratch")
+    cdef const int64_t* ppi = &pi[0] if npairs > 0 else NULL
+    cdef const int64_t* ppj = &pj[0] if npairs > 0 else NULL
+    cdef const unsigned char* pg = &ghost[0] if n > 0 else NULL
     with nogil:
-        for k in range(npairs):
-            i = pi[k]
-            j = pj[k]
-            if i < prev or i < 0 or i >= n or j < 0 or j >= n or ghost[i]:
-                ok = False
-                break
-            prev = i
-            if not ghost[j]:
-                if j <= i:
-                    ok = False
-                    break
-                hist[sph_log2(j - i)] += 1
-                summed += 1
+        if nchunk > 1:
+            for c in prange(nchunk, num_threads=nthreads, schedule="static", chunksize=1):
+                cbad[c] = _scan(ppi, ppj, pg, n, (c * npairs) // nchunk,
+                                ((c + 1) * npairs) // nchunk, chist + 128 * c,
+                                chist + 128 * c + 64)
+        else:
+            cbad[0] = _scan(ppi, ppj, pg, n, 0, npairs, chist, chist + 64)
+        for bit in range(64):
+            hist[bit] = 0
+            longest[bit] = 0
+        for c in range(nchunk):
+            ok = ok and not cbad[c]
+            for bit in range(64):
+                hist[bit] += chist[128 * c + bit]
+                if chist[128 * c + 64 + bit] > longest[bit]:
+                    longest[bit] = chist[128 * c + 64 + bit]
+        for bit in range(64):
+            summed += hist[bit]
         if ok:
             # S: the longest span in the octave [2^b, 2^(b+1)) that holds the 90th
             # percentile of the summed pairs' spans, plus one
@@ -101,12 +179,9 @@ def pair_blocks(const int64_t[::1] pi, const int64_t[::1] pj, const unsigned cha
                 if 10 * acc >= 9 * summed:
                     break
             if summed:
-                for k in range(npairs):
-                    j = pj[k]
-                    if not ghost[j]:
-                        span = j - pi[k]
-                        if sph_log2(span) == bit and span + 1 > q:
-                            q = span + 1
+                q = longest[bit] + 1
+    free(chist)
+    free(cbad)
     if not ok:
         return None
     S = max(min_rows, q)
@@ -114,44 +189,51 @@ def pair_blocks(const int64_t[::1] pi, const int64_t[::1] pj, const unsigned cha
     start = np.empty(nb + 1, dtype=np.int64)
     colour = np.empty(nb, dtype=np.int64)
     cdef int64_t[::1] st = start, col = colour
+    cdef Py_ssize_t nthr = nthreads if nthreads > 1 and nb > 1 else 1
     cdef uint64_t* used = <uint64_t*> calloc(nb, sizeof(uint64_t))
-    cdef int64_t* stamp = <int64_t*> malloc(nb * sizeof(int64_t))
+    cdef int64_t* stamp = <int64_t*> malloc(nthr * nb * sizeof(int64_t))
     cdef int64_t* touched = <int64_t*> malloc(nb * sizeof(int64_t))
+    cdef int64_t* lists = <int64_t*> malloc(nb * _TOUCH_CAP * sizeof(int64_t))
+    cdef Py_ssize_t* nlist = <Py_ssize_t*> malloc(nb * sizeof(Py_ssize_t))
     cdef Py_ssize_t nt
+    cdef const int64_t* tl
     cdef uint64_t mask
-    if used == NULL or stamp == NULL or touched == NULL:
+    if used == NULL or stamp == NULL or touched == NULL or lists == NULL or nlist == NULL:
         free(used)
         free(stamp)
         free(touched)
+        free(lists)
+        free(nlist)
         raise MemoryError("pair_blocks: cannot allocate the colouring scratch")
     with nogil:
-        k = 0
         st[0] = 0
         for b in range(1, nb):
-            while k < npairs and pi[k] < b * S:
-                k += 1
-            st[b] = k
+            st[b] = _first_at_least(ppi, npairs, b * S)
         st[nb] = npairs
-        for b in range(nb):
+        for b in range(nthr * nb):
             stamp[b] = -1
+        # the row blocks each block writes, block by block on the threads; then the
+        # colours in block order
+        if nthr > 1:
+            for b in prange(nb, num_threads=nthr, schedule="static"):
+                nlist[b] = _touched(ppj, pg, st[b], st[b + 1], b, S, stamp + threadid() * nb,
+                                    lists + b * _TOUCH_CAP, _TOUCH_CAP)
+        else:
+            for b in range(nb):
+                nlist[b] = _touched(ppj, pg, st[b], st[b + 1], b, S, stamp,
+                                    lists + b * _TOUCH_CAP, _TOUCH_CAP)
         for b in range(nb):
-            # the row blocks this block writes: its own, and those of its summed j
-            nt = 0
-            stamp[b] = b
-            touched[nt] = b
-            nt += 1
-            for k in range(st[b], st[b + 1]):
-                j = pj[k]
-                if ghost[j]:
-                    continue
-                r = j // S
-                if stamp[r] != b:
-                    stamp[r] = b
-                    touched[nt] = r
-                    nt += 1
+            nt = nlist[b]
+            tl = lists + b * _TOUCH_CAP
+            if nt < 0:
+                # more than _TOUCH_CAP: listed again in full
+                for k in range(nb):
+                    stamp[k] = -1
+                nt = _touched(ppj, pg, st[b], st[b + 1], b, S, stamp, touched, nb)
+                tl = touched
             mask = 0
             for t in range(nt):
-                mask |= used[touched[t]]
+                mask |= used[tl[t]]
             c = 0
             while c < _MAX_COLOURS and (mask >> c) & 1:
                 c += 1
@@ -162,10 +244,12 @@ def pair_blocks(const int64_t[::1] pi, const int64_t[::1] pj, const unsigned cha
             if c + 1 > nc:
                 nc = c + 1
             for t in range(nt):
-                used[touched[t]] |= (<uint64_t> 1) << c
+                used[tl[t]] |= (<uint64_t> 1) << c
     free(used)
     free(stamp)
     free(touched)
+    free(lists)
+    free(nlist)
     if not ok:
         return None
     order = np.argsort(colour, kind="stable").astype(np.int64)

@@ -93,6 +93,69 @@ def test_two_node_lists_far_apart_in_the_numbering_get_more_colours():
     assert _pair_blocks.widest_phase(blocks) >= 3
 
 
+def _reference_blocks(pi, pj, ghost, min_rows):
+    """numpy reference of pair_blocks' schedule (module header): rows per block from the
+    90th percentile octave of the summed spans, block starts, and the greedy colouring in
+    block order by the row blocks each block writes."""
+    n = ghost.shape[0]
+    summed = ghost[pj] == 0
+    span = (pj - pi)[summed]
+    q = 1
+    if span.size:
+        octave = np.floor(np.log2(span)).astype(int)
+        hist = np.bincount(octave, minlength=64)
+        bit = int(np.argmax(10 * np.cumsum(hist) >= 9 * span.size))
+        q = int(span[octave == bit].max()) + 1
+    S = max(min_rows, q)
+    nb = max(1, -(-n // S))
+    start = np.searchsorted(pi, np.arange(nb) * S).astype(np.int64)
+    start = np.append(start, len(pi))
+    used = np.zeros(nb, dtype=np.uint64)
+    colour = np.empty(nb, dtype=np.int64)
+    for b in range(nb):
+        k = slice(start[b], start[b + 1])
+        rows = np.unique(np.r_[b, (pj[k][ghost[pj[k]] == 0] // S)])
+        mask = np.bitwise_or.reduce(used[rows])
+        c = next(c for c in range(64) if not (int(mask) >> c) & 1)
+        colour[b] = c
+        used[rows] |= np.uint64(1 << c)
+    nc = int(colour.max()) + 1
+    order = np.argsort(colour, kind="stable")
+    phase = np.searchsorted(colour[order], np.arange(nc + 1))
+    return np.concatenate([[nb, nc], start, order, phase]).astype(np.int64)
+
+
+def _long_range_pairs(rng, n=4000, far=40):
+    """Sorted unique pairs: each row's near neighbours and, on some rows, partners
+    anywhere above them (a block then writes many row blocks, more than the kernel lists
+    per block before listing them again), and ghost rows at the end."""
+    ghost = np.zeros(n, dtype=np.uint8)
+    ghost[n - 200:] = 1
+    internal = n - 200
+    i = np.repeat(np.arange(internal), 6)
+    j = np.minimum(i + np.tile(np.arange(1, 7), internal), n - 1)
+    hub = rng.choice(internal - 1, far, replace=False)
+    i = np.r_[i, np.repeat(hub, 30)]
+    j = np.r_[j, np.concatenate([rng.integers(h + 1, n, 30) for h in hub])]
+    key = np.unique(i.astype(np.int64) * n + j)
+    return np.ascontiguousarray(key // n), np.ascontiguousarray(key % n), ghost
+
+
+@pytest.mark.parametrize("case", ["lattice 1D", "lattice 2D", "lattice 3D", "long range"])
+def test_pair_blocks_match_the_reference_on_any_thread_count(case, rng):
+    if case == "long range":
+        pi, pj, ghost = _long_range_pairs(rng)
+        sizes = (16, 64)
+    else:
+        _, ghost, pi, pj, _ = _problem(int(case[-2]))
+        sizes = (MIN_ROWS, 2048)
+    for min_rows in sizes:
+        ref = _reference_blocks(pi, pj, ghost, min_rows)
+        for nt in THREADS:
+            got = _pair_blocks.pair_blocks(pi, pj, ghost, min_rows=min_rows, nthreads=nt)
+            assert got is not None and got.tolist() == ref.tolist(), (min_rows, nt)
+
+
 def test_pair_blocks_refuse_what_cannot_be_blocked():
     ghost = np.zeros(10, dtype=np.uint8)
     ghost[8:] = 1
@@ -101,6 +164,12 @@ def test_pair_blocks_refuse_what_cannot_be_blocked():
     assert _pair_blocks.pair_blocks(i, j, ghost) is None              # a ghost-ghost pair
     i, j = np.array([3, 1], dtype=np.int64), np.array([4, 2], dtype=np.int64)
     assert _pair_blocks.pair_blocks(i, j, ghost) is None              # not sorted by i
+    for nt in THREADS:                                                 # on any thread count
+        assert _pair_blocks.pair_blocks(i, j, ghost, nthreads=nt) is None
+    i = np.arange(0, 6, dtype=np.int64)
+    j = np.r_[1, 2, 3, 2, 5, 6].astype(np.int64)                       # pair (3, 2): j <= i
+    for nt in THREADS:
+        assert _pair_blocks.pair_blocks(i, j, ghost, min_rows=1, nthreads=nt) is None
     i, j = np.array([3], dtype=np.int64), np.array([8], dtype=np.int64)
     start, order, phase = _pair_blocks.describe(_pair_blocks.pair_blocks(i, j, ghost))
     assert start.tolist() == [0, 1] and phase.tolist() == [0, 1]     # a ghost j is fine

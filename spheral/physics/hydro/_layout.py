@@ -84,7 +84,8 @@ class Layout:
             # the single pass (and its bits), whatever the thread count
             if pi.shape[0] >= 2 * _threads.PAIRS_PER_THREAD:
                 b = _pair_blocks.pair_blocks(pi, pj, self.ghost_rows(),
-                                             min_rows=_pair_blocks.MIN_ROWS)
+                                             min_rows=_pair_blocks.MIN_ROWS,
+                                             nthreads=_threads.get_num_threads())
             if b is not None:
                 b.setflags(write=False)
             self._blocks = b
