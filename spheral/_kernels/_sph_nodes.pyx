@@ -10,12 +10,12 @@
 # non-finite result leaves eps as it was. The rate buffer is zeroed by the call itself
 # (memset) instead of by a numpy fill before it.
 
-from libc.math cimport sqrt, fabs, isfinite, HUGE_VAL
+from libc.math cimport sqrt, fabs, isfinite, copysign, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.string cimport memset
 
 from spheral._kernels._sph_common cimport (
-    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _det, _inverse, _max, _sgn_nb, _times,
+    Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _det, _inverse, _max, _times,
     _check_rows)
 
 
@@ -280,38 +280,69 @@ cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_ou
     return 0
 
 
-cdef inline double _clamp01(double x) noexcept nogil:
-    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+cdef enum:
+    # pairs whose work and weights are computed together, ahead of their sums
+    _WCHUNK = 128
 
 
-cdef inline double _dudt_weight(double ri, double rj, double du) noexcept nogil:
-    # node i's share by the energy rates (Spheral's Du/Dt weighting)
-    cdef double sg = _sgn_nb(du), eps = 2.220446049250313e-16
-    cdef double wgi = _max(ri * sg, eps), wgj = _max(rj * sg, eps)
-    return wgi / (wgi + wgj)
-
-
-cdef inline double _monotone_weight(double ui, double uj, double mi, double mj, double du,
-                                    double ri, double rj, double dt) noexcept nogil:
-    # node i's share of the pair's work dE = m_i du dt, moving the two specific energies
-    # towards each other: the colder node takes heating (the hotter one cooling) until
-    # they meet, the rest is split in proportion to the masses so that they stay equal
-    # (Spheral's monotonicWeighting, src/Hydro/SpecificThermalEnergyPolicy.cc of 2004);
-    # blended with the Du/Dt weighting by chi = |u_i - u_j| / (|u_i| + |u_j|), so that it
-    # rules where the energies differ by their own size, a cold node against a hot one
-    cdef double uji = uj - ui, dE = mi * du * dt, A, B, w, chi, s = fabs(ui) + fabs(uj)
-    if dE == 0.0 or s == 0.0:
-        return _dudt_weight(ri, rj, du)
-    if uji * dE >= 0.0:
-        A = _clamp01(uji * mi / dE)
-        B = mi / (mi + mj)
-        w = A + B * (1.0 - A)
-    else:
-        A = _clamp01(-uji * mj / dE)
-        B = mj / (mi + mj)
-        w = (1.0 - A) * (1.0 - B)
-    chi = fabs(uji) / s
-    return chi * w + (1.0 - chi) * _dudt_weight(ri, rj, du)
+cdef extern from *:
+    """
+    #include <math.h>
+    #include <stddef.h>
+    /* Node i's shares w[t] of n pairs' work du[t]: the Du/Dt weighting (Spheral's
+       SpecificThermalEnergyPolicy.cc) from the rates ri, rj, and with the energies ui, uj
+       (ui != NULL) the monotone split of the pair's work m_i du dt blended with it by
+       chi = |u_i - u_j| / (|u_i| + |u_j|) (the monotonic weighting of Spheral's 2004
+       SpecificThermalEnergyPolicy.cc): the colder node takes heating and the hotter one
+       cooling until the two energies meet, the rest is shared by mass. Every case is
+       computed and then selected, without branches, so that the divisions of several
+       pairs run in one instruction; GCC if-converts the selections only when it may
+       assume that floating-point operations do not trap, which changes no result. */
+    #if defined(__GNUC__) && !defined(__clang__)
+    __attribute__((optimize("no-trapping-math")))
+    #endif
+    static void sph_pair_weights(ptrdiff_t n, const double* restrict du,
+                                 const double* restrict ri, const double* restrict rj,
+                                 const double* restrict ui, const double* restrict uj,
+                                 const double* restrict mi, const double* restrict mj,
+                                 double dt, double* restrict w) {
+        const double eps = 2.220446049250313e-16;
+        ptrdiff_t t;
+        if (ui == NULL) {
+            for (t = 0; t < n; t++) {
+                double sg = copysign(1.0, du[t]);
+                double wgi = ri[t] * sg, wgj = rj[t] * sg;
+                wgi = wgi > eps ? wgi : eps;
+                wgj = wgj > eps ? wgj : eps;
+                w[t] = wgi / (wgi + wgj);
+            }
+            return;
+        }
+        for (t = 0; t < n; t++) {
+            double d = du[t], u_i = ui[t], u_j = uj[t], m_i = mi[t], m_j = mj[t];
+            double sg = copysign(1.0, d);
+            double wgi = ri[t] * sg, wgj = rj[t] * sg;
+            wgi = wgi > eps ? wgi : eps;
+            wgj = wgj > eps ? wgj : eps;
+            double wd = wgi / (wgi + wgj);
+            double uji = u_j - u_i, dE = m_i * d * dt, s = fabs(u_i) + fabs(u_j);
+            int heat = uji * dE >= 0.0;
+            double A = (heat ? uji * m_i : (-uji) * m_j) / dE;
+            A = A < 0.0 ? 0.0 : A;
+            A = A > 1.0 ? 1.0 : A;
+            double B = (heat ? m_i : m_j) / (m_i + m_j);
+            double wm = heat ? A + B * (1.0 - A) : (1.0 - A) * (1.0 - B);
+            double chi = fabs(uji) / s;
+            double r = chi * wm + (1.0 - chi) * wd;
+            /* no work, or both energies zero: the Du/Dt weighting alone */
+            w[t] = ((dE == 0.0) | (s == 0.0)) ? wd : r;
+        }
+    }
+    """
+    void _weights "sph_pair_weights"(Py_ssize_t n, const double* du, const double* ri,
+                                     const double* rj, const double* ui, const double* uj,
+                                     const double* mi, const double* mj, double dt,
+                                     double* w) noexcept nogil
 
 
 cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
@@ -320,42 +351,72 @@ cdef void _compatible_loop(const Dim* tag, Py_ssize_t npairs, const int64_t* pi,
                            const signed char* local, double hdt, double* DepsDt,
                            const unsigned char* ghost, const double* u0,
                            double dt) noexcept nogil:
+    # _WCHUNK pairs at a time: their work du and weights first (the weights in one
+    # vectorised loop), then their sums in pair order, as one loop over the pairs would
+    # add them
     cdef int D = sizeof(Dim) // sizeof(double)
-    cdef Py_ssize_t k
-    cdef int64_t i, j, cur = -1
+    cdef Py_ssize_t k, k0, k1, t
+    cdef int64_t i, j, cur = -1, row = -1
     cdef int a
     cdef double vhi[3]
-    cdef double mi = 0.0, ri = 0.0, si = 0.0
+    cdef double mi = 0.0, si = 0.0
     cdef double du, wi
+    cdef double dub[_WCHUNK]
+    cdef double rib[_WCHUNK]
+    cdef double rjb[_WCHUNK]
+    cdef double uib[_WCHUNK]
+    cdef double ujb[_WCHUNK]
+    cdef double mib[_WCHUNK]
+    cdef double mjb[_WCHUNK]
+    cdef double wb[_WCHUNK]
     for a in range(3):
         vhi[a] = 0.0
-    for k in range(npairs):
-        i = pi[k]
-        j = pj[k]
-        if i != cur:
-            if cur >= 0:
-                DepsDt[cur] += si
-            cur = i
-            for a in range(D):
-                vhi[a] = v[i * D + a] + hdt * a_tot[i * D + a]
-            mi = m[i]
-            ri = DepsDt0[i]
-            si = 0.0
-        du = 0.0
-        if local[k]:
-            for a in range(D):
-                du = du - vhi[a] * pacc[k * D + a]
-            si += du
-            continue
-        for a in range(D):
-            du = du + ((v[j * D + a] + hdt * a_tot[j * D + a]) - vhi[a]) * pacc[k * D + a]
-        if u0 != NULL:
-            wi = _monotone_weight(u0[i], u0[j], mi, m[j], du, ri, DepsDt0[j], dt)
-        else:
-            wi = _dudt_weight(ri, DepsDt0[j], du)
-        si += wi * du
-        if ghost == NULL or not ghost[j]:
-            DepsDt[j] += (1.0 - wi) * du * mi / m[j]
+    k0 = 0
+    while k0 < npairs:
+        k1 = k0 + _WCHUNK if k0 + _WCHUNK < npairs else npairs
+        for k in range(k0, k1):
+            t = k - k0
+            i = pi[k]
+            j = pj[k]
+            if i != row:
+                row = i
+                for a in range(D):
+                    vhi[a] = v[i * D + a] + hdt * a_tot[i * D + a]
+            du = 0.0
+            if local[k]:
+                for a in range(D):
+                    du = du - vhi[a] * pacc[k * D + a]
+            else:
+                for a in range(D):
+                    du = du + ((v[j * D + a] + hdt * a_tot[j * D + a]) - vhi[a]) * pacc[k * D + a]
+            dub[t] = du
+            rib[t] = DepsDt0[i]
+            rjb[t] = DepsDt0[j]
+            if u0 != NULL:
+                mib[t] = m[i]
+                mjb[t] = m[j]
+                uib[t] = u0[i]
+                ujb[t] = u0[j]
+        _weights(k1 - k0, dub, rib, rjb, uib if u0 != NULL else NULL, ujb, mib, mjb, dt, wb)
+        for k in range(k0, k1):
+            t = k - k0
+            i = pi[k]
+            j = pj[k]
+            if i != cur:
+                if cur >= 0:
+                    DepsDt[cur] += si
+                cur = i
+                mi = m[i]
+                si = 0.0
+            du = dub[t]
+            if local[k]:
+                si += du
+                continue
+            wi = wb[t]
+            si += wi * du
+            if ghost == NULL or not ghost[j]:
+                DepsDt[j] += (1.0 - wi) * du * mi / m[j]
+        k0 = k1
     if cur >= 0:
         DepsDt[cur] += si
 
