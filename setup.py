@@ -32,7 +32,7 @@ X86_64 = platform.machine().lower() in ("x86_64", "amd64")
 # are built with OpenMP where the compiler has it; without it (or with SPHERAL_NO_OPENMP=1)
 # they build and run on one thread, with the same results.
 THREADED = ("_sph_hydro", "_sph_density", "_sph_nodes", "_sph_conduction", "_pair_blocks",
-            "_neighbors")
+            "_neighbors", "_smoothing")
 
 
 def _openmp_flag():

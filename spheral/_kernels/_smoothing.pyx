@@ -32,7 +32,13 @@
 
 from libc.math cimport fabs, isfinite
 from libc.stdint cimport int64_t
+from libc.stdlib cimport malloc, free
 from libc.string cimport memcpy
+from cython.parallel cimport prange
+
+cdef enum:
+    # fewest nodes per thread of the node pass
+    _NODES_PER_THREAD = 4096
 
 
 cdef inline Py_ssize_t _bracket(const double* tp, const int64_t* index, Py_ssize_t j0,
@@ -186,6 +192,32 @@ cdef inline int _check(str name, Py_ssize_t rows, Py_ssize_t need, Py_ssize_t co
     return 0
 
 
+cdef Py_ssize_t _nodes_of(int dim, Py_ssize_t i0, Py_ssize_t n, const double* H,
+                          const double* DvDx, const double* moment, const double* tn,
+                          const double* tp, const double* slope, Py_ssize_t m,
+                          const int64_t* index, Py_ssize_t j0, int shift, double n_per_h,
+                          double h_min, double h_max, double relaxation, double* dH,
+                          double* H_new, double* moment_out, bint measure,
+                          double* max_change) noexcept nogil:
+    # _nodes over nodes i0 .. i0 + n - 1 of the arrays (NULL ones stay NULL), with a
+    # literal dimension; the first bad node is counted from i0
+    cdef Py_ssize_t DD = dim * dim
+    H = H + i0 * DD
+    DvDx = DvDx + i0 * DD if DvDx != NULL else NULL
+    moment = moment + i0 if moment != NULL else NULL
+    dH = dH + i0 * DD if dH != NULL else NULL
+    H_new = H_new + i0 * DD if H_new != NULL else NULL
+    moment_out = moment_out + i0 if moment_out != NULL else NULL
+    if dim == 1:
+        return _nodes(1, n, H, DvDx, moment, tn, tp, slope, m, index, j0, shift, n_per_h,
+                      h_min, h_max, relaxation, dH, H_new, moment_out, measure, max_change)
+    if dim == 2:
+        return _nodes(2, n, H, DvDx, moment, tn, tp, slope, m, index, j0, shift, n_per_h,
+                      h_min, h_max, relaxation, dH, H_new, moment_out, measure, max_change)
+    return _nodes(3, n, H, DvDx, moment, tn, tp, slope, m, index, j0, shift, n_per_h,
+                  h_min, h_max, relaxation, dH, H_new, moment_out, measure, max_change)
+
+
 def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1] H,
                     const double[:, ::1] DvDx, const double[::1] moment,
                     const double[::1] table_n, const double[::1] table_psi,
@@ -193,14 +225,16 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
                     Py_ssize_t table_j0, int table_shift,
                     double n_per_h, double h_min, double h_max, double[:, ::1] dH,
                     double[:, ::1] H_new, double[::1] moment_out, bint measure_change=True,
-                    double relaxation=1.0):
+                    double relaxation=1.0, int nthreads=1):
     """One node list's smoothing-scale pass: ``dH``, the ideal ``H_new`` and its moment.
 
     For internal nodes ``i = 0 .. n-1`` with flat index ``start + i``: writes
     ``dH[i] = -H[i] tr(DvDx[i]) / dim`` when ``dH`` has rows, and when ``H_new`` has rows
     the ideal H of spheral.physics.smoothing_scale.ideal_h from ``psi = moment[start + i]``
     (``moment_out[i] = psi`` when it has rows), its change of h scaled by ``relaxation``
-    (1: the full rule). Arrays with zero rows are skipped.
+    (1: the full rule). Arrays with zero rows are skipped. The nodes are cut into runs
+    of at least 4096 on up to ``nthreads`` threads; each node's result is its own, so
+    every count gives the same arrays.
     ``table_index[b]`` is the bracket of the double whose bits are those of
     ``table_psi[table_j0]`` plus ``b << table_shift``, for every ``b`` up to the bin of
     ``table_psi[m-1]`` plus one (spheral.physics.smoothing_scale._MomentTable builds it).
@@ -264,6 +298,35 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
     cdef const double* sl = &table_slope[0] if do_ideal else NULL
     cdef double* mo = &moment_out[0] if do_moment else NULL
     cdef const int64_t* idx = &table_index[0] if do_ideal else NULL
+    cdef Py_ssize_t nch = n // _NODES_PER_THREAD, c, i0, i1
+    cdef Py_ssize_t* cbad
+    cdef double* cchange
+    if nch > nthreads:
+        nch = nthreads
+    if nch > 1:
+        cbad = <Py_ssize_t*> malloc(nch * sizeof(Py_ssize_t))
+        cchange = <double*> malloc(nch * sizeof(double))
+        if cbad == NULL or cchange == NULL:
+            free(cbad)
+            free(cchange)
+            raise MemoryError("_smoothing.smoothing_nodes: cannot allocate the thread results")
+        with nogil:
+            for c in prange(nch, num_threads=nch, schedule="static", chunksize=1):
+                i0 = (c * n) // nch
+                i1 = ((c + 1) * n) // nch
+                cchange[c] = 0.0
+                cbad[c] = _nodes_of(dim, i0, i1 - i0, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx,
+                                    table_j0, table_shift, n_per_h, h_min, h_max, relaxation,
+                                    dhp, hn, mo, measure_change, &cchange[c])
+            # the first bad node, and the largest change (exact in any order)
+            for c in range(nch):
+                if bad < 0 and cbad[c] >= 0:
+                    bad = (c * n) // nch + cbad[c]
+                if cchange[c] > change:
+                    change = cchange[c]
+        free(cbad)
+        free(cchange)
+        return bad, change
     with nogil:
         if dim == 1:
             bad = _nodes(1, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,

@@ -12,7 +12,9 @@
 
 from libc.math cimport sqrt, fabs, isfinite, copysign, HUGE_VAL
 from libc.stdint cimport int64_t
+from libc.stdlib cimport malloc, free
 from libc.string cimport memset
+from cython.parallel cimport prange
 
 from spheral._kernels._sph_common cimport (
     Dim, _D1, _D2, _D3, _Sched, _sched_of, _run_blocks, _det, _inverse, _max, _times,
@@ -45,8 +47,8 @@ cdef void _finish_loop(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double w0
                        const double* nneigh, const double* Mc, double* DvDx, double* DrhoDt,
                        double* DxDt, bint xsph, const double* xsph_dv, const double* xsph_w,
                        double* rho_sum, bint add_self_density, const double* DvDt,
-                       const double* max_q, double cfl, double* dt_out,
-                       int64_t* arg_out) noexcept nogil:
+                       const double* max_q, double* best_key,
+                       Py_ssize_t* best_node) noexcept nogil:
     # The votes are ranked by keys that grow as the vote shrinks and need no division:
     # with h = D / tr(H) (tr(H) > 0),
     #   Courant        cfl h / c                 <->  tr c
@@ -54,13 +56,13 @@ cdef void _finish_loop(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double w0
     #   divergence     cfl / |div v|             <->  |div v|
     #   acceleration   cfl sqrt(h / |a|)         <->  tr^2 |a|^2
     # (each with the same floor as the vote), and only the four winners' votes are
-    # computed (_votes_of). Six divisions and two square roots per node would otherwise
-    # keep the divider busy for most of the pass.
+    # computed (_votes_of, by the caller, from best_key / best_node: each key's largest
+    # value over these nodes and the first node that has it). Six divisions and two
+    # square roots per node would otherwise keep the divider busy for most of the pass.
     cdef int D = sizeof(Dim) // sizeof(double)
     cdef Py_ssize_t ii, i
     cdef int a
     cdef double Minv[9]
-    cdef double vote[4]
     cdef double s, tr, detH, divv, asq, rinv, key, tiny = 1.0e-30
     cdef double k0 = -HUGE_VAL, k1 = -HUGE_VAL, k2 = -HUGE_VAL, k3 = -HUGE_VAL
     cdef Py_ssize_t w0_ = -1, w1_ = -1, w2_ = -1, w3_ = -1
@@ -111,15 +113,8 @@ cdef void _finish_loop(const Dim* tag, Py_ssize_t start, Py_ssize_t n, double w0
         if key > k3:
             k3 = key
             w3_ = i
-    cdef Py_ssize_t winner[4]
-    cdef int q
-    winner[0], winner[1], winner[2], winner[3] = w0_, w1_, w2_, w3_
-    for q in range(4):
-        if winner[q] >= 0:
-            _votes_of(D, winner[q], H, rho, cs, DvDx, DvDt, max_q, cfl, vote)
-            if vote[q] < dt_out[q]:
-                dt_out[q] = vote[q]
-                arg_out[q] = winner[q]
+    best_key[0], best_key[1], best_key[2], best_key[3] = k0, k1, k2, k3
+    best_node[0], best_node[1], best_node[2], best_node[3] = w0_, w1_, w2_, w3_
 
 
 def finish_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, bint correct_gradient,
@@ -130,7 +125,7 @@ def finish_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, bint correc
                  const double[:, ::1] xsph_dv, const double[::1] xsph_w,
                  double[::1] rho_sum, bint add_self_density,
                  const double[:, ::1] DvDt, const double[::1] max_q, double cfl,
-                 double[::1] dt_out, int64_t[::1] arg_out):
+                 double[::1] dt_out, int64_t[::1] arg_out, int nthreads=1):
     """Per-node completion for internal nodes ``start .. start+n-1`` of one node list.
 
     Applies the linear velocity-gradient correction (``DvDx M^-1`` where M is well
@@ -144,14 +139,15 @@ def finish_nodes(Py_ssize_t start, Py_ssize_t n, int dim, double w0, bint correc
     Nodes are ranked by division-free keys of the votes (see ``_finish_loop``; they
     assume ``tr(H) > 0``) and each winner's vote is then computed from its formula, so a
     vote is bit for bit the formula's value at the node named; where two nodes' votes
-    differ by a rounding error the one named may be either.
+    differ by a rounding error the one named may be either. The nodes are cut into runs
+    of at least 4096 on up to ``nthreads`` threads, with the same results on any count.
     """
     cdef FinishPass fp = FinishPass(dim=dim, w0=w0, correct_gradient=correct_gradient,
                                     min_neighbors=min_neighbors, xsph=xsph,
                                     add_self_density=add_self_density, cfl=cfl)
     fp.bind(v, H, m, rho, cs, nneigh, DvDx, DrhoDt, DxDt, DvDt, max_q, Mc=Mc,
             xsph_dv=xsph_dv, xsph_w=xsph_w, rho_sum=rho_sum)
-    _finish(fp, start, n, dt_out, arg_out)
+    _finish(fp, start, n, dt_out, arg_out, nthreads)
 
 
 cdef class FinishPass:
@@ -214,16 +210,63 @@ cdef class FinishPass:
         self.rho_sum = rho_sum if rho_sum is not None else self._none1
         self.bound = True
 
-    def run(self, Py_ssize_t start, Py_ssize_t n, double[::1] dt_out, int64_t[::1] arg_out):
+    def run(self, Py_ssize_t start, Py_ssize_t n, double[::1] dt_out, int64_t[::1] arg_out,
+            int nthreads=1):
         """The per-node completion of internal nodes ``start .. start+n-1`` (``finish_nodes``
-        documents it)."""
+        documents it) on up to ``nthreads`` threads."""
         if not self.bound:
             raise ValueError("FinishPass.run: bind the arrays first")
-        _finish(self, start, n, dt_out, arg_out)
+        _finish(self, start, n, dt_out, arg_out, nthreads)
+
+
+cdef enum:
+    # fewest nodes per thread of the per-node completion
+    _FINISH_NODES_PER_THREAD = 4096
+
+
+cdef struct _FinishJob:
+    int dim
+    double w0, min_neighbors
+    bint correct_gradient, xsph, add_self_density
+    const double* v
+    const double* H
+    const double* m
+    const double* rho
+    const double* cs
+    const double* nneigh
+    const double* Mc
+    double* DvDx
+    double* DrhoDt
+    double* DxDt
+    const double* xsph_dv
+    const double* xsph_w
+    double* rho_sum
+    const double* DvDt
+    const double* max_q
+
+
+cdef void _finish_range(const _FinishJob* J, Py_ssize_t start, Py_ssize_t n, double* keys,
+                        Py_ssize_t* nodes) noexcept nogil:
+    # _finish_loop of the job's dimension over nodes start .. start + n - 1
+    if J.dim == 1:
+        _finish_loop(<_D1*> NULL, start, n, J.w0, J.correct_gradient, J.min_neighbors, J.v,
+                     J.H, J.m, J.rho, J.cs, J.nneigh, J.Mc, J.DvDx, J.DrhoDt, J.DxDt, J.xsph,
+                     J.xsph_dv, J.xsph_w, J.rho_sum, J.add_self_density, J.DvDt, J.max_q,
+                     keys, nodes)
+    elif J.dim == 2:
+        _finish_loop(<_D2*> NULL, start, n, J.w0, J.correct_gradient, J.min_neighbors, J.v,
+                     J.H, J.m, J.rho, J.cs, J.nneigh, J.Mc, J.DvDx, J.DrhoDt, J.DxDt, J.xsph,
+                     J.xsph_dv, J.xsph_w, J.rho_sum, J.add_self_density, J.DvDt, J.max_q,
+                     keys, nodes)
+    else:
+        _finish_loop(<_D3*> NULL, start, n, J.w0, J.correct_gradient, J.min_neighbors, J.v,
+                     J.H, J.m, J.rho, J.cs, J.nneigh, J.Mc, J.DvDx, J.DrhoDt, J.DxDt, J.xsph,
+                     J.xsph_dv, J.xsph_w, J.rho_sum, J.add_self_density, J.DvDt, J.max_q,
+                     keys, nodes)
 
 
 cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_out,
-                 int64_t[::1] arg_out) except -1:
+                 int64_t[::1] arg_out, int nthreads=1) except -1:
     cdef int dim = p.dim
     cdef double w0 = p.w0, min_neighbors = p.min_neighbors, cfl = p.cfl
     cdef bint correct_gradient = p.correct_gradient, xsph = p.xsph
@@ -261,22 +304,67 @@ cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_ou
     cdef const double* pxv = &xsph_dv[0, 0] if xsph else NULL
     cdef const double* pxw = &xsph_w[0] if xsph else NULL
     cdef double* prs = &rho_sum[0] if add_self_density else NULL
+    cdef Py_ssize_t nch = n // _FINISH_NODES_PER_THREAD, c, q, i0, i1
+    if nch > nthreads:
+        nch = nthreads
+    if nch < 1:
+        nch = 1
+    cdef double* keys = <double*> malloc(4 * nch * sizeof(double))
+    cdef Py_ssize_t* nodes = <Py_ssize_t*> malloc(4 * nch * sizeof(Py_ssize_t))
+    cdef double vote[4]
+    cdef double best
+    cdef Py_ssize_t winner
+    if keys == NULL or nodes == NULL:
+        free(keys)
+        free(nodes)
+        raise MemoryError("_sph.finish_nodes: cannot allocate the vote keys")
+    cdef _FinishJob J
+    J.dim = dim
+    J.w0 = w0
+    J.correct_gradient = correct_gradient
+    J.min_neighbors = min_neighbors
+    J.v = &v[0, 0]
+    J.H = &H[0, 0]
+    J.m = &m[0]
+    J.rho = &rho[0]
+    J.cs = &cs[0]
+    J.nneigh = &nneigh[0]
+    J.Mc = pM
+    J.DvDx = &DvDx[0, 0]
+    J.DrhoDt = &DrhoDt[0]
+    J.DxDt = &DxDt[0, 0]
+    J.xsph = xsph
+    J.xsph_dv = pxv
+    J.xsph_w = pxw
+    J.rho_sum = prs
+    J.add_self_density = add_self_density
+    J.DvDt = &DvDt[0, 0]
+    J.max_q = &max_q[0]
     with nogil:
-        if dim == 1:
-            _finish_loop(<_D1*> NULL, start, n, w0, correct_gradient, min_neighbors, &v[0, 0],
-                         &H[0, 0], &m[0], &rho[0], &cs[0], &nneigh[0], pM, &DvDx[0, 0],
-                         &DrhoDt[0], &DxDt[0, 0], xsph, pxv, pxw, prs, add_self_density,
-                         &DvDt[0, 0], &max_q[0], cfl, &dt_out[0], &arg_out[0])
-        elif dim == 2:
-            _finish_loop(<_D2*> NULL, start, n, w0, correct_gradient, min_neighbors, &v[0, 0],
-                         &H[0, 0], &m[0], &rho[0], &cs[0], &nneigh[0], pM, &DvDx[0, 0],
-                         &DrhoDt[0], &DxDt[0, 0], xsph, pxv, pxw, prs, add_self_density,
-                         &DvDt[0, 0], &max_q[0], cfl, &dt_out[0], &arg_out[0])
+        if nch > 1:
+            for c in prange(nch, num_threads=nch, schedule="static", chunksize=1):
+                i0 = start + (c * n) // nch
+                i1 = start + ((c + 1) * n) // nch
+                _finish_range(&J, i0, i1 - i0, keys + 4 * c, nodes + 4 * c)
         else:
-            _finish_loop(<_D3*> NULL, start, n, w0, correct_gradient, min_neighbors, &v[0, 0],
-                         &H[0, 0], &m[0], &rho[0], &cs[0], &nneigh[0], pM, &DvDx[0, 0],
-                         &DrhoDt[0], &DxDt[0, 0], xsph, pxv, pxw, prs, add_self_density,
-                         &DvDt[0, 0], &max_q[0], cfl, &dt_out[0], &arg_out[0])
+            _finish_range(&J, start, n, keys, nodes)
+        # each key's largest value over the runs in node order, the first node on ties (as
+        # one run over the nodes finds it), then the winners' votes
+        for q in range(4):
+            best = keys[q]
+            winner = nodes[q]
+            for c in range(1, nch):
+                if keys[4 * c + q] > best:
+                    best = keys[4 * c + q]
+                    winner = nodes[4 * c + q]
+            if winner >= 0:
+                _votes_of(dim, winner, &H[0, 0], &rho[0], &cs[0], &DvDx[0, 0], &DvDt[0, 0],
+                          &max_q[0], cfl, vote)
+                if vote[q] < dt_out[q]:
+                    dt_out[q] = vote[q]
+                    arg_out[q] = winner
+    free(keys)
+    free(nodes)
     return 0
 
 

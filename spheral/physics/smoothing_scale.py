@@ -52,6 +52,7 @@ import math
 
 import numpy as np
 
+from .. import threads as _threads
 from .._kernels import _smoothing, _sph
 
 from ..errors import PhysicsError, ValidationError
@@ -351,7 +352,8 @@ def _node_pass(label, nl, start, H, grad, moment, table, dH, H_new, moment_out,
     bad, change = _smoothing.smoothing_nodes(start, nl.n_internal, nl.dim, H, grad, moment,
                                              tn, ts, slope, index, j0, shift, float(nl.n_per_h),
                                              float(nl.h_min), float(nl.h_max), dH, H_new,
-                                             moment_out, measure_change, float(relaxation))
+                                             moment_out, measure_change, float(relaxation),
+                                             _threads.get_num_threads())
     if bad >= 0:
         tr = float(np.trace(H[bad].reshape(nl.dim, nl.dim)))
         psi = float(moment[start + bad]) if moment.shape[0] else float("nan")

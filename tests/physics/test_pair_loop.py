@@ -573,6 +573,43 @@ def test_finish_nodes_votes_tie_and_floor(dim):
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
+def test_finish_nodes_is_the_same_on_any_thread_count(dim):
+    # 3 x 4096 nodes (runs for three threads): the same outputs, votes and named nodes,
+    # also when every vote ties (the first node is named) or a winner sits in a later run
+    rng = np.random.default_rng(60 + dim)
+    n, D = 3 * 4096 + 11, dim
+    start = 5
+    H = np.tile((2.0 * np.eye(D)).reshape(1, D * D), (n, 1)) * rng.uniform(0.5, 2.0, (n, 1))
+    v, DvDt = rng.normal(size=(n, D)), rng.normal(size=(n, D))
+    m, rho, cs = rng.uniform(0.5, 1.5, n), rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 1.5, n)
+    max_q, nneigh = rng.uniform(0.0, 0.1, n), np.full(n, 20.0)
+    Mc = np.tile(np.eye(D).reshape(1, D * D), (n, 1)) + 0.1 * rng.normal(size=(n, D * D))
+    DvDx0 = rng.normal(size=(n, D * D))
+    none1, none2 = np.zeros(0), np.zeros((0, D))
+    tie = dict(H=np.tile((2.0 * np.eye(D)).reshape(1, D * D), (n, 1)), cs=np.full(n, 0.7),
+               DvDt=np.zeros((n, D)), max_q=np.zeros(n), DvDx0=np.zeros((n, D * D)))
+    late = dict(cs=cs.copy())
+    late["cs"][n - 3] = 10.0                     # the Courant winner in the last run
+    for case in ({}, tie, late):
+        c = {**dict(H=H, cs=cs, DvDt=DvDt, max_q=max_q, DvDx0=DvDx0), **case}
+        runs = []
+        for nt in (1, 2, 3):
+            DvDx, DrhoDt, DxDt = c["DvDx0"].copy(), np.zeros(n), np.zeros((n, D))
+            votes, where = np.full(4, np.inf), np.full(4, -1, dtype=np.int64)
+            _sph.finish_nodes(start, n - start, D, 0.5, True, 4.0, v, c["H"], m, rho, c["cs"],
+                              nneigh, Mc, DvDx, DrhoDt, DxDt, False, none2, none1, none1, False,
+                              c["DvDt"], c["max_q"], 0.25, votes, where, nt)
+            runs.append((DvDx, DrhoDt, DxDt, votes, where))
+        for r in runs[1:]:
+            for a, b in zip(r, runs[0]):
+                assert a.tobytes() == b.tobytes()
+        if case is tie:
+            assert runs[0][4].tolist() == [start] * 3 + [runs[0][4][3]]
+        if case is late:
+            assert runs[0][4][0] == n - 3
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
 def test_sph_pairs_density_check(dim):
     """The pair pass names the first node below n_positive whose density is not > 0 (NaN
     included) and then skips the pairs; nodes from n_positive on are not checked."""

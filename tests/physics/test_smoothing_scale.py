@@ -273,3 +273,35 @@ def test_synchronous_rk2_replaces_h_by_the_ideal_h_of_each_stage():
     np.testing.assert_array_equal(nodes.H.values, new1)       # full step: midpoint's ideal H
     ref = ideal_h(H1, psi1, nodes.n_per_h, nodes.h_min, nodes.h_max, _MomentTable(ss.kernel))
     np.testing.assert_allclose(new1, ref, rtol=1e-12)
+
+
+@pytest.mark.parametrize("dim,kernel", KERNELS)
+def test_node_pass_is_the_same_on_any_thread_count(dim, kernel):
+    # 3 x 4096 nodes: runs for up to three threads; a bad node in the last run is found
+    # by its index, as on one thread
+    rng = np.random.default_rng(40 + dim)
+    n, n_per_h = 3 * 4096 + 17, {1: 1.51, 2: 1.3, 3: 1.1}[dim]
+    H = _tensors(rng, n, dim, False)
+    grad = rng.normal(size=(n, dim, dim))
+    table = _MomentTable(kernel)
+    psi = _moments(rng, n, table, n_per_h)
+    tab = table.compiled(4.0 * n_per_h)
+    runs = []
+    for bad_at in (None, n - 5):
+        Hb = H.copy()
+        if bad_at is not None:
+            Hb[bad_at] = -Hb[bad_at]
+        for nt in (1, 2, 3):
+            dH, Hn, mo = np.empty((n, dim * dim)), np.empty((n, dim * dim)), np.empty(n)
+            bad, change = _smoothing.smoothing_nodes(
+                0, n, dim, Hb.reshape(n, -1), grad.reshape(n, -1), psi, *tab, n_per_h, 1e-9,
+                1e9, dH, Hn, mo, True, 1.0, nt)
+            runs.append((bad_at, nt, bad, change, dH, Hn, mo))
+    for bad_at, nt, bad, change, dH, Hn, mo in runs:
+        ref = next(r for r in runs if r[0] == bad_at and r[1] == 1)
+        assert bad == (-1 if bad_at is None else bad_at) == ref[2]
+        assert change == ref[3]
+        if bad_at is None:
+            assert change > 0.0
+            for a, b in zip((dH, Hn, mo), ref[4:]):
+                assert a.tobytes() == b.tobytes()

@@ -29,6 +29,7 @@ post-subpackage.
 
 import numpy as np
 
+from ... import threads as _threads
 from ...errors import PhysicsError, ValidationError
 from ...field import Field, FieldList
 from ...field_names import HydroFieldNames as HFN
@@ -664,7 +665,7 @@ class SPH(Physics):
                     xsph_dv=xsph_dv, xsph_w=xsph_w, rho_sum=rho_sum)
             self._scratch["finish pass arrays"] = (fp, arrays)
         for k, nl, s, ni in lay.segments():
-            fp.run(s, ni, votes, where)
+            fp.run(s, ni, votes, where, _threads.get_num_threads())
         self._votes = (votes, where, lay.offsets.copy(), lay.names)
 
         if not lay.single:
