@@ -131,12 +131,13 @@ class _NodeSets:
     """
 
     __slots__ = ("node_list", "control", "ghost", "violation", "extra", "target", "lo", "hi",
-                 "geometry")
+                 "geometry", "found_on")
 
     def __init__(self, node_list):
         self.node_list = node_list
         self.geometry = None
         self.violation = np.empty(0, dtype=np.int64)
+        self.found_on = None   # the position Field the violation nodes were found on
         self.extra = {}   # per-ghost arrays a subclass needs (filtered with the ghosts)
         self.set_ghosts(np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
 
@@ -550,7 +551,8 @@ class Boundary:
         for nl in lists:
             s = self._entry(nl, create=True)
             self._enforce(s, _state_field(state, HFN.position, nl),
-                          _state_field(state, HFN.velocity, nl), _state_field(state, HFN.H, nl))
+                          _state_field(state, HFN.velocity, nl), _state_field(state, HFN.H, nl),
+                          fresh=False)
 
     def enforce_field(self, field):
         """Transform ``field`` on the current violation nodes (vectors/tensors only).
@@ -564,14 +566,23 @@ class Boundary:
             v = field.all_values
             v[s.violation] = self._transform(v[s.violation], field)
 
-    def _enforce(self, s, position, velocity, H):
+    def _enforce(self, s, position, velocity, H, fresh=True):
+        # ``fresh`` (set_violation_nodes): the violation nodes are those found now. Else
+        # (enforce_boundary) the ones found now on ``position`` join those that
+        # set_violation_nodes found on the same Field and already put back, so that the
+        # packages' enforce_boundaries hooks still see them (enforce_field, violation_nodes)
         nl = s.node_list
         if position is None:
             s.violation = np.empty(0, dtype=np.int64)
+            s.found_on = None
             return
         x = position.all_values
         viol = np.asarray(self._violations(x[: nl.n_internal]), dtype=np.int64)
-        s.violation = viol
+        if not fresh and s.found_on is position and s.violation.size:
+            s.violation = np.union1d(s.violation, viol) if viol.size else s.violation
+        else:
+            s.violation = viol
+        s.found_on = position
         if viol.size == 0:
             return
         x[viol] = self._enforce_positions(x[viol])

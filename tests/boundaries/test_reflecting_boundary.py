@@ -231,3 +231,72 @@ def test_support_radius_matches_singular_values(dim, rng):
     assert np.array_equal(got, ref)
     assert np.isinf(got[3])
     assert support_radius(np.zeros((0, dim, dim)), 2.0).shape == (0,)
+
+
+def test_enforce_boundary_keeps_the_violation_nodes_already_put_back(rng):
+    # set_violation_nodes finds and puts back the violators of the node-list fields; the
+    # enforcement on a State holding those same Fields finds nothing more and must keep
+    # them: the packages' enforce_boundaries hooks (enforce_field) act on them next
+    nl = _nodes(2, rng)
+    db = sph.DataBase([nl])
+    b = ReflectingBoundary((0.5, 0.0), (1.0, 0.0))
+    bad = np.flatnonzero(nl.position.values[:, 0] < 0.5)
+    assert bad.size
+    b.set_violation_nodes(db)
+    state = {f"{name}|gas": getattr(nl, name) for name in ("position", "velocity", "H")}
+    b.enforce_boundary(state)
+    assert b.violation_nodes(nl).tolist() == bad.tolist()
+    # a State of other Fields: its violators are found there, afresh
+    other = sph.Field("position", nl, (2,))
+    other.values[:] = 1.0
+    other.values[3, 0] = 0.2
+    b.enforce_boundary({"position|gas": other})
+    assert b.violation_nodes(nl).tolist() == [3]
+    # the next cycle's search starts again
+    b.set_violation_nodes(db)
+    assert b.violation_nodes(nl).size == 0
+
+
+def test_a_package_hook_sees_the_nodes_the_step_put_back():
+    kernel = sph.kernels.CubicSpline(1)
+    n = 40
+    nl = sph.FluidNodeList("gas", n=n, dim=1, eos=sph.GammaLawGas(gamma=5 / 3, mu=1.0),
+                           n_per_h=1.5, kernel_extent=kernel.kernel_extent)
+    dx = 1.0 / n
+    nl.position[:, 0] = (np.arange(n) + 0.5) * dx
+    nl.position.values[0, 0] = 1e-4                 # crosses the wall during the step
+    nl.mass[:] = dx
+    nl.mass_density[:] = 1.0
+    nl.specific_thermal_energy[:] = 1.0
+    nl.velocity[:, 0] = -3.0
+    nl.H[:] = np.eye(1) / (1.5 * dx)
+    db = sph.DataBase([nl])
+    wall = ReflectingBoundary(point=(0.0,), normal=(1.0,))
+    seen = []
+
+    class Watch(sph.Physics):
+        local_physics = True
+
+        def register_state(self, db, state):
+            pass
+
+        def register_derivatives(self, db, derivs):
+            pass
+
+        def evaluate_derivatives(self, t, dt, db, state, derivs):
+            pass
+
+        def dt(self, db, state, derivs, t):
+            return (1e9, "watch")
+
+        def enforce_boundaries(self, state, derivs):
+            seen.append(wall.violation_nodes(nl).tolist())
+
+    hydro = sph.SPH(db, kernel=kernel, cfl=0.5)
+    hydro.append_boundary(wall)
+    watch = Watch()
+    watch.append_boundary(wall)
+    integ = sph.ForwardEuler(db, [hydro, watch], dt_min=1e-9, dt_max=6e-3)
+    integ.step(1.0)
+    assert nl.position.values[0, 0] > 0.0
+    assert seen == [[0]]
