@@ -28,9 +28,9 @@ DIRECTIVES = {
 X86_64 = platform.machine().lower() in ("x86_64", "amd64")
 
 
-# The pair passes and the neighbour search, which run on several threads (Cython prange),
-# are built with OpenMP where the compiler has it; without it (or with SPHERAL_NO_OPENMP=1)
-# they build and run on one thread, with the same results.
+# The pair passes, the neighbour search and the per-node passes, which run on several
+# threads (Cython prange), are built with OpenMP where the compiler has it; without it (or
+# with SPHERAL_NO_OPENMP=1) they build and run on one thread, with the same results.
 THREADED = ("_sph_hydro", "_sph_density", "_sph_nodes", "_sph_conduction", "_pair_blocks",
             "_neighbors", "_smoothing")
 

@@ -2,9 +2,11 @@
 
 The SPH package's pair passes (density, hydrodynamics, compatible energy, conduction) and
 the smoothing-scale moments run block by block on up to :func:`get_num_threads` threads
-(OpenMP, where the build had it; see :mod:`spheral._kernels._pair_blocks`), and so does the
-neighbour search (over runs of its cells, then over its blocks of owners). Their results
-are the same bit for bit for every thread count, so the count is only a matter of speed.
+(OpenMP, where the build had it; see :mod:`spheral._kernels._pair_blocks`), and so do the
+neighbour search (over runs of its cells, then over its blocks of owners) and the per-node
+passes of the hydro and smoothing-scale packages (in runs of at least 4096 nodes). Their
+results are the same bit for bit for every thread count, so the count is only a matter of
+speed.
 
 The default is the number of cores this process may use (``os.sched_getaffinity``),
 divided by the number of MPI ranks on the same host (at least 1), so that ranks times

@@ -956,7 +956,8 @@ def find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[::1
     ``dense_cells`` (the one Morton-indexed table), ``box_levels`` / ``hashed_levels``
     (per-level tables otherwise), ``lookups``, ``table_reads`` and ``probes`` (cell
     lookups, those inside their level's box, table entries read), ``pair_blocks``,
-    ``pool_growths``, ``threads`` and ``seconds`` by phase.
+    ``pool_growths``, ``threads`` (the threads the work was cut for; a build without
+    OpenMP runs their shares one after the other) and ``seconds`` by phase (wall time).
     """
     with _ws_lock:
         return _find_pairs(x, H, offsets, n_internal, extent, ghost_pairs, nthreads,
@@ -1174,7 +1175,9 @@ cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[:
                 pooled_zeros(1, np.int64), {"levels": 0, "cells": 0, "tests": 0, "pairs": 0,
                                             "anisotropic": False, "dense_cells": False,
                                             "box_levels": 0, "hashed_levels": 0,
-                                            "lookups": 0, "table_reads": 0, "probes": 0})
+                                            "lookups": 0, "table_reads": 0, "probes": 0,
+                                            "pair_blocks": 0, "pool_growths": 0,
+                                            "threads": 1, "seconds": {}})
 
     memset(&G, 0, sizeof(Grid))
     memset(&T, 0, sizeof(Sorted))

@@ -129,11 +129,11 @@ def pair_blocks(const int64_t[::1] pi, const int64_t[::1] pj, const unsigned cha
     colours.
 
     ``ghost`` (uint8, one per row) is 1 for the rows that take no pair sums. The scan of
-    the pairs runs on up to ``nthreads`` threads; the schedule is the same for any count.
+    the pairs and the listing of the row blocks each block writes run on up to
+    ``nthreads`` threads; the schedule is the same for any count.
     """
-    cdef Py_ssize_t npairs = pi.shape[0], n = ghost.shape[0], k, b, nb, S, c, t, r
+    cdef Py_ssize_t npairs = pi.shape[0], n = ghost.shape[0], k, b, nb, S, c, t
     cdef Py_ssize_t nchunk = nthreads if nthreads > 1 and npairs > 0 else 1
-    cdef int64_t i, j
     cdef bint ok = True
     cdef int64_t hist[64]
     cdef int64_t longest[64]

@@ -155,8 +155,12 @@ cdef inline Py_ssize_t _nodes(const int D, Py_ssize_t n, const double* H, const 
         for a in range(D):
             trn += row[a * (D + 1)] * f
         # change = max |trn / tr - 1|: a node is measured (one division) only when it
-        # may raise the maximum, and only when the caller wants the maximum
-        if measure and fabs(trn - tr) >= change * tr:
+        # may raise the maximum, and only when the caller wants the maximum. The gate
+        # compares |trn - tr| with change tr, the measure rounds differently (by up to a
+        # few units of 1e-16), so the gate gives way by 1e-15: every node whose measure
+        # exceeds the running maximum is measured, and the maximum is that of all nodes,
+        # whatever their order or the runs they are cut into
+        if measure and fabs(trn - tr) >= (change - 1.0e-15) * tr:
             c = fabs(trn * (1.0 / tr) - 1.0)
             change = c if c > change else change
         if moment_out != NULL:

@@ -10,7 +10,7 @@
 # non-finite result leaves eps as it was. The rate buffer is zeroed by the call itself
 # (memset) instead of by a numpy fill before it.
 
-from libc.math cimport sqrt, fabs, isfinite, copysign, HUGE_VAL
+from libc.math cimport sqrt, fabs, isfinite, HUGE_VAL
 from libc.stdint cimport int64_t
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset

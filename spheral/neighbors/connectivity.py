@@ -48,7 +48,8 @@ class ConnectivityMap:
     stats : dict
         Search statistics: grid levels, cells, candidate tests, cell tables (``dense_cells``,
         ``box_levels``, ``hashed_levels``), cell lookups with the table entries they read
-        (``lookups``, ``table_reads``, ``probes``), phase times (CPU seconds); see
+        (``lookups``, ``table_reads``, ``probes``), phase times (wall seconds) and the threads
+        the search ran on; see
         ``spheral._kernels._neighbors.find_pairs``.
 
     Notes

@@ -296,7 +296,7 @@ def _threaded_cases(dim, rng):
     """Flat node sets that reach each path of the search: the 1D sweep and the dense table
     (uniform h), several levels (graded h), the exact anisotropic test, ghosts with and
     without ghost-ghost pairs, and two node lists."""
-    n = N_BY_DIM[dim]
+    n = N_BY_DIM[dim] if dim > 1 else 20000     # several blocks of owners in 1D too
     x = rng.random((n, dim))
     uniform = _flat(x, isotropic_H(np.full(n, 1.3 * n ** (-1.0 / dim)), dim), 2.0)
     graded = _flat(x, isotropic_H(2.0 * n ** (-1.0 / dim) * 30.0 ** (x[:, 0] - 1.0), dim), 2.0)
@@ -317,6 +317,7 @@ def test_any_thread_count_finds_the_same_arrays(dim, rng, ghost_pairs):
     # and the same work counted
     from spheral._kernels import _neighbors as _kn
 
+    blocks = []
     for name, f in _threaded_cases(dim, rng).items():
         runs = []
         for nt in (1, 2, 3):
@@ -324,12 +325,14 @@ def test_any_thread_count_finds_the_same_arrays(dim, rng, ghost_pairs):
                                  nt, 64)
             assert out[0] == 0, name
             assert out[5]["threads"] == nt, name
+            blocks.append(out[5]["pair_blocks"])
             runs.append(out)
         for out in runs[1:]:
             for a, b in zip(runs[0][2:5], out[2:5]):
                 assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
             for key in ("tests", "lookups", "probes", "pairs"):
                 assert out[5][key] == runs[0][5][key], (name, key)
+    assert max(blocks) > 1          # the block sort itself ran on the threads
     # and the threaded arrays are the pairs
     f = _threaded_cases(dim, rng)["anisotropic"]
     i, j, ptr, _ = find_pairs(f)

@@ -289,6 +289,97 @@ def _monotone_share(ui, uj, mi, mj, dE):
     return give_i + (1 - give_i) * mi / (mi + mj)
 
 
+def _scalar_compatible(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, u):
+    """The compatible-energy rates pair by pair in the kernel's order of operations (plain
+    Python floats, so the same rounding): time-centred velocities of node i once per
+    row, the Du/Dt weight (and with ``u`` the monotone blend), node i's share summed over
+    its row and added at the row's end, node j's added pair by pair."""
+    from math import copysign
+
+    eps, dt = 2.220446049250313e-16, 2.0 * hdt
+
+    def dudt(ri, rj, du):
+        sg = copysign(1.0, du)
+        a, b = ri * sg, rj * sg
+        a = a if a > eps else eps
+        b = b if b > eps else eps
+        return a / (a + b)
+
+    def monotone(ui, uj, mi, mj, du, ri, rj):
+        uji, dE, s = uj - ui, mi * du * dt, abs(ui) + abs(uj)
+        if dE == 0.0 or s == 0.0:
+            return dudt(ri, rj, du)
+        if uji * dE >= 0.0:
+            A = uji * mi / dE
+            A = 0.0 if A < 0.0 else (1.0 if A > 1.0 else A)
+            B = mi / (mi + mj)
+            w = A + B * (1.0 - A)
+        else:
+            A = -uji * mj / dE
+            A = 0.0 if A < 0.0 else (1.0 if A > 1.0 else A)
+            B = mj / (mi + mj)
+            w = (1.0 - A) * (1.0 - B)
+        chi = abs(uji) / s
+        return chi * w + (1.0 - chi) * dudt(ri, rj, du)
+
+    out = [0.0] * len(m)
+    cur, si, mi, vhi = -1, 0.0, 0.0, [0.0] * D
+    for k, (i, j) in enumerate(zip(pi.tolist(), pj.tolist())):
+        if i != cur:
+            if cur >= 0:
+                out[cur] += si
+            cur, si, mi = i, 0.0, float(m[i])
+            vhi = [float(v[i, a]) + hdt * float(a_tot[i, a]) for a in range(D)]
+        du = 0.0
+        if local[k]:
+            for a in range(D):
+                du = du - vhi[a] * float(pacc[k, a])
+            si += du
+            continue
+        for a in range(D):
+            du = du + ((float(v[j, a]) + hdt * float(a_tot[j, a])) - vhi[a]) * float(pacc[k, a])
+        if u is None:
+            wi = dudt(float(r0[i]), float(r0[j]), du)
+        else:
+            wi = monotone(float(u[i]), float(u[j]), mi, float(m[j]), du, float(r0[i]),
+                          float(r0[j]))
+        si += wi * du
+        out[j] += (1.0 - wi) * du * mi / float(m[j])
+    if cur >= 0:
+        out[cur] += si
+    return np.array(out)
+
+
+@pytest.mark.parametrize("weighting", ["dudt", "monotone"])
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_compatible_energy_is_the_pair_by_pair_sum_bit_for_bit(dim, weighting):
+    # the kernel computes 128 pairs' work and weights ahead of their sums; the rates
+    # must be those of one pass pair by pair, to the bit, also where the split takes its
+    # special cases: no work (du = 0), both energies 0 (one of them -0.0), equal
+    # energies, zero rates (the eps floor)
+    n, D = 70, dim
+    rng = np.random.default_rng(71 + dim)
+    pi, pj = (np.ascontiguousarray(a, np.int64) for a in np.triu_indices(n, 1))
+    keep = rng.uniform(size=len(pi)) < 0.25
+    pi, pj = np.ascontiguousarray(pi[keep]), np.ascontiguousarray(pj[keep])
+    assert len(pi) > 3 * 128
+    m, r0 = rng.uniform(0.5, 1.5, n), rng.normal(size=n)
+    r0[::9] = 0.0
+    v, a_tot = rng.normal(size=(n, D)), rng.normal(size=(n, D))
+    pacc = rng.normal(size=(len(pi), D))
+    pacc[::13] = 0.0
+    local = (rng.uniform(size=len(pi)) < 0.15).astype(np.int8)
+    u = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.lognormal(sigma=2.0, size=n))
+    u[1], u[2], u[3] = -0.0, 0.0, 0.0
+    u[10] = u[11] = u[12]
+    hdt = 0.013
+    u_arg = u if weighting == "monotone" else None
+    out = np.zeros(n)
+    _sph.compatible_energy(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, out, u=u_arg)
+    ref = _scalar_compatible(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, u_arg)
+    assert out.tobytes() == ref.tobytes()
+
+
 @pytest.mark.parametrize("weighting", ["dudt", "monotone"])
 @pytest.mark.parametrize("dim", [1, 2, 3])
 def test_compatible_energy_matches_reference(dim, weighting):
