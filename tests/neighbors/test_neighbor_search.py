@@ -336,7 +336,7 @@ def test_any_thread_count_finds_the_same_arrays(dim, rng, ghost_pairs):
     # and the threaded arrays are the pairs
     f = _threaded_cases(dim, rng)["anisotropic"]
     i, j, ptr, _ = find_pairs(f)
-    bi, bj = brute_pairs(f.x, f.H.reshape(-1, dim, dim), np.full(f.x.shape[0], 2.0))
+    bi, bj = kdtree_pairs(f.x, f.H.reshape(-1, dim, dim), np.full(f.x.shape[0], 2.0))
     assert as_set(i, j) == as_set(bi, bj)
 
 
