@@ -6,6 +6,8 @@ import pytest
 import spheral as sph
 from spheral.boundaries import ReflectingBoundary, support_radius
 
+from packages import NoOpPackage
+
 
 def _plane(dim, rng):
     n = rng.normal(size=dim)
@@ -274,20 +276,8 @@ def test_a_package_hook_sees_the_nodes_the_step_put_back():
     wall = ReflectingBoundary(point=(0.0,), normal=(1.0,))
     seen = []
 
-    class Watch(sph.Physics):
+    class Watch(NoOpPackage):
         local_physics = True
-
-        def register_state(self, db, state):
-            pass
-
-        def register_derivatives(self, db, derivs):
-            pass
-
-        def evaluate_derivatives(self, t, dt, db, state, derivs):
-            pass
-
-        def dt(self, db, state, derivs, t):
-            return (1e9, "watch")
 
         def enforce_boundaries(self, state, derivs):
             seen.append(wall.violation_nodes(nl).tolist())

@@ -10,7 +10,8 @@ import pytest
 import spheral as sph
 from spheral import scenes
 from spheral.integrators import SpheralWarning
-from spheral.physics import Physics
+
+from packages import NoOpPackage
 
 
 def test_sod_blowup_names_the_vote_that_stalled_the_clock():
@@ -37,17 +38,8 @@ def test_sod_blowup_names_the_vote_that_stalled_the_clock():
     assert integ.current_cycle < 20
 
 
-class Vanishing(Physics):
+class Vanishing(NoOpPackage):
     """No state; votes dt = 1e-30 from t = 1 on (a package gone wrong)."""
-
-    def register_state(self, db, state):
-        pass
-
-    def register_derivatives(self, db, derivs):
-        pass
-
-    def evaluate_derivatives(self, t, dt, db, state, derivs):
-        pass
 
     def dt(self, db, state, derivs, t):
         return (0.25 if t < 1.0 else 1e-30), f"vanishing vote at t = {t}"

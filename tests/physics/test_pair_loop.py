@@ -289,6 +289,22 @@ def _monotone_share(ui, uj, mi, mj, dE):
     return give_i + (1 - give_i) * mi / (mi + mj)
 
 
+def _compatible_problem(n, D, seed, density, local_share):
+    """Random pairs (a share ``density`` of all, sorted), masses, rates, velocities,
+    accelerations, pair accelerations, local flags, and energies from cold (0) to hot,
+    some alike, so that every branch of the split is taken."""
+    rng = np.random.default_rng(seed)
+    pi, pj = (np.ascontiguousarray(a, np.int64) for a in np.triu_indices(n, 1))
+    keep = rng.uniform(size=len(pi)) < density
+    pi, pj = np.ascontiguousarray(pi[keep]), np.ascontiguousarray(pj[keep])
+    m, r0 = rng.uniform(0.5, 1.5, n), rng.normal(size=n)
+    v, a_tot = rng.normal(size=(n, D)), rng.normal(size=(n, D))
+    pacc = rng.normal(size=(len(pi), D))
+    local = (rng.uniform(size=len(pi)) < local_share).astype(np.int8)
+    u = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.lognormal(sigma=2.0, size=n))
+    return pi, pj, m, r0, v, a_tot, pacc, local, u
+
+
 def _scalar_compatible(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, u):
     """The compatible-energy rates pair by pair in the kernel's order of operations (plain
     Python floats, so the same rounding): time-centred velocities of node i once per
@@ -358,18 +374,10 @@ def test_compatible_energy_is_the_pair_by_pair_sum_bit_for_bit(dim, weighting):
     # special cases: no work (du = 0), both energies 0 (one of them -0.0), equal
     # energies, zero rates (the eps floor)
     n, D = 70, dim
-    rng = np.random.default_rng(71 + dim)
-    pi, pj = (np.ascontiguousarray(a, np.int64) for a in np.triu_indices(n, 1))
-    keep = rng.uniform(size=len(pi)) < 0.25
-    pi, pj = np.ascontiguousarray(pi[keep]), np.ascontiguousarray(pj[keep])
+    pi, pj, m, r0, v, a_tot, pacc, local, u = _compatible_problem(n, D, 71 + dim, 0.25, 0.15)
     assert len(pi) > 3 * 128
-    m, r0 = rng.uniform(0.5, 1.5, n), rng.normal(size=n)
     r0[::9] = 0.0
-    v, a_tot = rng.normal(size=(n, D)), rng.normal(size=(n, D))
-    pacc = rng.normal(size=(len(pi), D))
     pacc[::13] = 0.0
-    local = (rng.uniform(size=len(pi)) < 0.15).astype(np.int8)
-    u = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.lognormal(sigma=2.0, size=n))
     u[1], u[2], u[3] = -0.0, 0.0, 0.0
     u[10] = u[11] = u[12]
     hdt = 0.013
@@ -384,15 +392,7 @@ def test_compatible_energy_is_the_pair_by_pair_sum_bit_for_bit(dim, weighting):
 @pytest.mark.parametrize("dim", [1, 2, 3])
 def test_compatible_energy_matches_reference(dim, weighting):
     n, D = 60, dim
-    rng = np.random.default_rng(41 + dim)
-    pi, pj = (np.ascontiguousarray(a, np.int64) for a in np.triu_indices(n, 1))
-    keep = rng.uniform(size=len(pi)) < 0.3
-    pi, pj = np.ascontiguousarray(pi[keep]), np.ascontiguousarray(pj[keep])
-    m, r0 = rng.uniform(0.5, 1.5, n), rng.normal(size=n)
-    v, a_tot, pacc = rng.normal(size=(n, D)), rng.normal(size=(n, D)), rng.normal(size=(len(pi), D))
-    local = (rng.uniform(size=len(pi)) < 0.2).astype(np.int8)
-    # energies from cold (0) to hot, some alike, so that every branch of the split is taken
-    u = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.lognormal(sigma=2.0, size=n))
+    pi, pj, m, r0, v, a_tot, pacc, local, u = _compatible_problem(n, D, 41 + dim, 0.3, 0.2)
     hdt = 0.013
     out = np.zeros(n)
     _sph.compatible_energy(pi, pj, D, m, v, a_tot, r0, pacc, local, hdt, out,

@@ -3,9 +3,9 @@ and runs no pass of its own."""
 
 import warnings
 
-import numpy as np
 import pytest
 from lattices import lattice_gas
+from packages import NoOpPackage
 
 import spheral as sph
 import spheral.physics.hydro.sph as sph_module
@@ -125,23 +125,11 @@ def test_connectivity_flavours_are_built_only_when_a_package_asks():
     cm = db.connectivity_map
     assert cm is not None
 
-    class WantsGhostPairs(sph.Physics):
+    class WantsGhostPairs(NoOpPackage):
         requires_ghost_connectivity = True
 
         def label(self):
             return "WantsGhostPairs"
-
-        def register_state(self, db, state):
-            pass
-
-        def register_derivatives(self, db, derivs):
-            pass
-
-        def evaluate_derivatives(self, t, dt, db, state, derivs):
-            pass
-
-        def dt(self, db, state, derivs, t):
-            return np.inf, "no vote"
 
     db, hydro = _lattice()
     _registered(db, [hydro, WantsGhostPairs()])
