@@ -35,6 +35,7 @@ Examples
 """
 
 import os
+import sys
 import warnings
 
 from .errors import SpheralWarning, ValidationError
@@ -71,9 +72,11 @@ def ranks_on_host():
         value = os.environ.get(name, "").strip()
         if value.isdigit() and int(value) > 0:
             return int(value)
-    from . import parallel
-
-    if parallel._backend is not None and parallel._backend[1] is not None:
+    # MPI runs through spheral.parallel only once that module has started it; looked up,
+    # not imported (the thread count is asked for by the neighbour search, below it)
+    parallel = sys.modules.get(__name__.rpartition(".")[0] + ".parallel")
+    if (parallel is not None and parallel._backend is not None
+            and parallel._backend[1] is not None):
         return max(1, parallel._backend[0].Get_size())
     return 1
 
