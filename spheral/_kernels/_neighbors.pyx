@@ -964,6 +964,15 @@ def find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[::1
                            pairs_per_thread)
 
 
+cdef void _search_cells(Search* S, Hood* B, const Grid* G, const Cells* C, const Sorted* T,
+                        int one_d, int64_t k0, int64_t k1) noexcept nogil:
+    # the pairs found from the occupied cells occ[k0:k1]: the 1D sweep or the grid search
+    if one_d:
+        _sweep_1d(S, C, T.occ, T.ncell, k0, k1)
+    else:
+        _search(S, B, G, C, T.occ, T.occ_key, k0, k1)
+
+
 cdef void _split_cells(const Cells* C, const int64_t* occ, int64_t ncell, int64_t N,
                        int64_t nchunk, int64_t* bounds) noexcept nogil:
     # bounds[q]:bounds[q + 1] (q < nchunk) are runs of occupied cells holding about equal
@@ -1240,15 +1249,9 @@ cdef _find_pairs(const double[:, ::1] x, const double[:, ::1] H, const int64_t[:
             if nt > 1:
                 for q in prange(nchunk, num_threads=nt, schedule="dynamic", chunksize=1):
                     t = threadid()
-                    if one_d:
-                        _sweep_1d(&Ws[t], &C, T.occ, T.ncell, bounds[q], bounds[q + 1])
-                    else:
-                        _search(&Ws[t], &Bs[t], &G, &C, T.occ, T.occ_key, bounds[q],
-                                bounds[q + 1])
-            elif one_d:
-                _sweep_1d(&Ws[0], &C, T.occ, T.ncell, 0, T.ncell)
+                    _search_cells(&Ws[t], &Bs[t], &G, &C, &T, one_d, bounds[q], bounds[q + 1])
             else:
-                _search(&Ws[0], &Bs[0], &G, &C, T.occ, T.occ_key, 0, T.ncell)
+                _search_cells(&Ws[0], &Bs[0], &G, &C, &T, one_d, 0, T.ncell)
             for t in range(nt):
                 err = Ws[t].err if err == ERR_NONE else err
                 S.tests += Ws[t].tests

@@ -32,13 +32,14 @@
 
 from libc.math cimport fabs, isfinite
 from libc.stdint cimport int64_t
-from libc.stdlib cimport malloc, free
 from libc.string cimport memcpy
 from cython.parallel cimport prange
 
 cdef enum:
-    # fewest nodes per thread of the node pass
+    # fewest nodes per thread of the node pass, and most runs of one pass (more threads
+    # than that share them)
     _NODES_PER_THREAD = 4096
+    _MAX_RUNS = 64
 
 
 cdef inline Py_ssize_t _bracket(const double* tp, const int64_t* index, Py_ssize_t j0,
@@ -303,18 +304,13 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
     cdef double* mo = &moment_out[0] if do_moment else NULL
     cdef const int64_t* idx = &table_index[0] if do_ideal else NULL
     cdef Py_ssize_t nch = n // _NODES_PER_THREAD, c, i0, i1
-    cdef Py_ssize_t* cbad
-    cdef double* cchange
-    if nch > nthreads:
-        nch = nthreads
-    if nch > 1:
-        cbad = <Py_ssize_t*> malloc(nch * sizeof(Py_ssize_t))
-        cchange = <double*> malloc(nch * sizeof(double))
-        if cbad == NULL or cchange == NULL:
-            free(cbad)
-            free(cchange)
-            raise MemoryError("_smoothing.smoothing_nodes: cannot allocate the thread results")
-        with nogil:
+    cdef Py_ssize_t cbad[_MAX_RUNS]
+    cdef double cchange[_MAX_RUNS]
+    nch = nch if nch < nthreads else nthreads
+    nch = nch if nch < _MAX_RUNS else _MAX_RUNS
+    nch = nch if nch > 1 else 1
+    with nogil:
+        if nch > 1:
             for c in prange(nch, num_threads=nch, schedule="static", chunksize=1):
                 i0 = (c * n) // nch
                 i1 = ((c + 1) * n) // nch
@@ -322,15 +318,18 @@ def smoothing_nodes(Py_ssize_t start, Py_ssize_t n, int dim, const double[:, ::1
                 cbad[c] = _nodes_of(dim, i0, i1 - i0, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx,
                                     table_j0, table_shift, n_per_h, h_min, h_max, relaxation,
                                     dhp, hn, mo, measure_change, &cchange[c])
-            # the first bad node, and the largest change (exact in any order)
-            for c in range(nch):
-                if bad < 0 and cbad[c] >= 0:
-                    bad = (c * n) // nch + cbad[c]
-                if cchange[c] > change:
-                    change = cchange[c]
-        free(cbad)
-        free(cchange)
-        return bad, change
+        else:
+            cchange[0] = 0.0
+            cbad[0] = _nodes_of(dim, 0, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0,
+                                table_shift, n_per_h, h_min, h_max, relaxation, dhp, hn, mo,
+                                measure_change, &cchange[0])
+        # the first bad node, and the largest change (exact in any order)
+        for c in range(nch):
+            if bad < 0 and cbad[c] >= 0:
+                bad = (c * n) // nch + cbad[c]
+            if cchange[c] > change:
+                change = cchange[c]
+    return bad, change
     with nogil:
         if dim == 1:
             bad = _nodes(1, n, &H[0, 0], dvdx, mp, tn, tp, sl, m, idx, table_j0, table_shift,

@@ -12,7 +12,6 @@
 
 from libc.math cimport sqrt, fabs, isfinite, HUGE_VAL
 from libc.stdint cimport int64_t
-from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 from cython.parallel cimport prange
 
@@ -220,8 +219,10 @@ cdef class FinishPass:
 
 
 cdef enum:
-    # fewest nodes per thread of the per-node completion
+    # fewest nodes per thread of the per-node completion, and most runs of one pass (more
+    # threads than that share them)
     _FINISH_NODES_PER_THREAD = 4096
+    _FINISH_MAX_RUNS = 64
 
 
 cdef struct _FinishJob:
@@ -305,19 +306,14 @@ cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_ou
     cdef const double* pxw = &xsph_w[0] if xsph else NULL
     cdef double* prs = &rho_sum[0] if add_self_density else NULL
     cdef Py_ssize_t nch = n // _FINISH_NODES_PER_THREAD, c, q, i0, i1
-    if nch > nthreads:
-        nch = nthreads
-    if nch < 1:
-        nch = 1
-    cdef double* keys = <double*> malloc(4 * nch * sizeof(double))
-    cdef Py_ssize_t* nodes = <Py_ssize_t*> malloc(4 * nch * sizeof(Py_ssize_t))
+    cdef double keys[4 * _FINISH_MAX_RUNS]
+    cdef Py_ssize_t nodes[4 * _FINISH_MAX_RUNS]
     cdef double vote[4]
     cdef double best
     cdef Py_ssize_t winner
-    if keys == NULL or nodes == NULL:
-        free(keys)
-        free(nodes)
-        raise MemoryError("_sph.finish_nodes: cannot allocate the vote keys")
+    nch = nch if nch < nthreads else nthreads
+    nch = nch if nch < _FINISH_MAX_RUNS else _FINISH_MAX_RUNS
+    nch = nch if nch > 1 else 1
     cdef _FinishJob J
     J.dim = dim
     J.w0 = w0
@@ -363,8 +359,6 @@ cdef int _finish(FinishPass p, Py_ssize_t start, Py_ssize_t n, double[::1] dt_ou
                 if vote[q] < dt_out[q]:
                     dt_out[q] = vote[q]
                     arg_out[q] = winner
-    free(keys)
-    free(nodes)
     return 0
 
 
