@@ -5,8 +5,8 @@ import tempfile
 
 from . import parallel
 from ._run_guard import UsageError
-from .io import gather_restart, rank_path, scatter_restart
-from .io._gather import logical_path
+from .io import gather_restart, scatter_restart
+from .io._ranks import logical_path, names_divided_set
 from .io.restart import read_verified
 
 __all__ = ["cmd_redivide"]
@@ -22,7 +22,7 @@ def cmd_redivide(args):
     k, src, out = args.ranks, args.file, args.out
     if k < 1:
         raise UsageError(f"--ranks must be at least 1, got {k}")
-    divided = not os.path.exists(src) and os.path.exists(rank_path(src, 0, 2))
+    divided = names_divided_set(src)
     if not divided:
         n = int(read_verified(src).attrs.get("n_ranks", 1))
         if n > 1:

@@ -30,7 +30,8 @@ import os
 import numpy as np
 
 from ..errors import RestartError
-from ._ranks import rank_path
+from ._ranks import logical_path, rank_path
+from .restart import read_verified
 from ._tree import Node, decode_name, encode_name, to_python, write_stamped
 
 __all__ = ["gather_restart", "scatter_restart"]
@@ -40,19 +41,13 @@ _DOMAIN = "DistributedBoundary"
 _PER_FILE = ("rank", "n_ranks", "created", "digest")
 
 
-def _read(path):
-    from .restart import read_verified
-
-    return read_verified(path)
-
-
 def _rank_files(path):
     """The files of the set ``path`` names (a logical name or one rank's file), read."""
     first = rank_path(path, 0, 2)
     if not os.path.exists(first):
         raise RestartError(f"there is no file of rank 0, {first!r}: {os.fspath(path)!r} "
                            "names no set of per-rank restart files")
-    trees = [_read(first)]
+    trees = [read_verified(first)]
     size = int(to_python(trees[0].attrs.get("n_ranks", 1)))
     if size < 2:
         raise RestartError(f"restart file {first!r} records {size} rank(s): it is not part "
@@ -62,7 +57,7 @@ def _rank_files(path):
         if not os.path.exists(p):
             raise RestartError(f"the restart set of {os.fspath(path)!r} lacks the file of "
                                f"rank {r} of {size}, {p!r}")
-        trees.append(_read(p))
+        trees.append(read_verified(p))
     for r, t in enumerate(trees):
         if (int(to_python(t.attrs.get("rank", -1))), int(to_python(t.attrs.get("n_ranks", 0)))
                 ) != (r, size):
@@ -164,10 +159,6 @@ def _finish(tree, rank, size):
     return tree
 
 
-def _write(path, tree):
-    return write_stamped(path, tree)
-
-
 def _boundaries(group, keep):
     """The boundaries group with the domain boundary dropped (keep=False) or added last."""
     out = Node()
@@ -242,7 +233,7 @@ def gather_restart(path, out=None):
     bparts = [_boundaries(t.groups["boundaries"], keep=False) for t in trees]
     root.groups["boundaries"] = _merge(bparts, rows, "boundaries", lists)
     target = os.fspath(out) if out is not None else logical_path(path)
-    return _write(target, _finish(root, 0, 1))
+    return write_stamped(target, _finish(root, 0, 1))
 
 
 def _node_list(nodes, name, take):
@@ -260,13 +251,6 @@ def _node_list(nodes, name, take):
     for k in nodes[0].data:
         m.data[k] = np.ascontiguousarray(np.concatenate([n.data[k] for n in nodes])[take])
     return m
-
-
-def logical_path(path):
-    """The logical name of a set that ``path`` (a logical name or one rank's file) names."""
-    stem, suffix = os.path.splitext(os.fspath(path))
-    head, sep, tail = stem.rpartition("_rank")
-    return (head if sep and tail.isdigit() else stem) + (suffix or ".h5")
 
 
 def scatter_restart(path, ranks, out=None):
@@ -298,7 +282,7 @@ def scatter_restart(path, ranks, out=None):
         raise RestartError(f"scatter_restart: ranks must be an integer >= 2, got {ranks!r}")
     ranks = int(ranks)
     path = os.fspath(path)
-    tree = _read(path)
+    tree = read_verified(path)
     if int(to_python(tree.attrs.get("n_ranks", 1))) != 1 or "domain" in tree.groups:
         raise RestartError(f"restart file {path!r} is one rank's part of a divided run; "
                            "gather the set into one serial file first (gather_restart)")
@@ -341,4 +325,4 @@ def scatter_restart(path, ranks, out=None):
         for name in lists:
             dom.data[encode_name(name)] = np.ascontiguousarray(take[name][r], dtype=np.int64)
         made.append((rank_path(target, r, ranks), _finish(part, r, ranks)))
-    return [_write(p, t) for p, t in made]
+    return [write_stamped(p, t) for p, t in made]

@@ -38,11 +38,21 @@ def rank_path(path, rank=None, size=None):
     path = os.fspath(path)
     if size <= 1:
         return path
-    stem, suffix = os.path.splitext(path)
+    stem, suffix = os.path.splitext(logical_path(path))
+    return f"{stem}_rank{rank:04d}{suffix}"
+
+
+def logical_path(path):
+    """The logical name of a set that ``path`` (a logical name or one rank's file) names."""
+    stem, suffix = os.path.splitext(os.fspath(path))
     head, sep, tail = stem.rpartition("_rank")
-    if sep and tail.isdigit():
-        stem = head
-    return f"{stem}_rank{rank:04d}{suffix or '.h5'}"
+    return (head if sep and tail.isdigit() else stem) + (suffix or ".h5")
+
+
+def names_divided_set(path):
+    """True when ``path`` is no file but the logical name of a divided run's set (its
+    rank-0 file exists)."""
+    return not os.path.exists(path) and os.path.exists(rank_path(path, 0, 2))
 
 
 def restart_path(base, cycle):

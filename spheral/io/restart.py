@@ -83,7 +83,8 @@ import numpy as np
 
 from ..errors import RestartError
 from ..field import Field, FieldList
-from ._ranks import _rank_size, match_division, rank_path, restart_path, write_division
+from ._ranks import (_rank_size, match_division, names_divided_set, rank_path, restart_path,
+                     write_division)
 from ._tree import (
     Node,
     decode_name,
@@ -481,7 +482,7 @@ def read_restart(path):
     """
     rank, size = _rank_size()
     logical, path = path, rank_path(path)
-    if size == 1 and not os.path.exists(path) and os.path.exists(rank_path(logical, 0, 2)):
+    if size == 1 and names_divided_set(logical):
         raise RestartError(
             f"restart file {path!r} does not exist, but {rank_path(logical, 0, 2)!r} does: "
             "the set of a run divided between MPI ranks; restore it on its rank count, or "

@@ -387,23 +387,22 @@ class BackwardEuler(ImplicitIntegrator):
         if g.size == 0:
             return ""
         k = int(np.argmax(np.abs(g)))
-        k0 = 0
-        out = ""
+        where = None
         if ranks is not None:                   # the whole problem's, in global ids
             seg, gid = ranks.locate(k)
-            out = (f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's "
-                   f"scale (rtol={self.rtol!r}), is in {pairs[seg][0]!r} at the node of "
-                   f"global id {gid}")
-            pairs = ()
-        for key, p in pairs:
-            n = p.serial_size(key, state)
-            if k < k0 + n:
-                f = state[key]
-                per_node = max(1, n // max(1, f.node_list.n_internal))
-                out = (f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's "
-                       f"scale (rtol={self.rtol!r}), is in {key!r} at node {(k - k0) // per_node}")
-                break
-            k0 += n
+            where = f"{pairs[seg][0]!r} at the node of global id {gid}"
+        else:
+            k0 = 0
+            for key, p in pairs:
+                n = p.serial_size(key, state)
+                if k < k0 + n:
+                    per_node = max(1, n // max(1, state[key].node_list.n_internal))
+                    where = f"{key!r} at node {(k - k0) // per_node}"
+                    break
+                k0 += n
+        out = "" if where is None else (
+            f"; the largest residual, {float(np.abs(g[k])):.3g} of the field's scale "
+            f"(rtol={self.rtol!r}), is in {where}")
         return out + (getattr(self, "_package_residuals", None) or "")
 
     def _package_report(self, state):
