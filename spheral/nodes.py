@@ -5,6 +5,7 @@ import weakref
 import numpy as np
 
 from ._kernels._ghost_refresh import resize_ghost_rows as _resize_ghost_rows
+from ._kernels._ghost_refresh import zero_ghost_rows as _zero_ghost_rows
 from .errors import FieldError, ValidationError
 from .field import Field, _check_name
 from .field_names import HydroFieldNames as HFN
@@ -164,6 +165,13 @@ class NodeList:
         # capacity are done in one compiled pass; the others by Field._resize
         for f in _resize_ghost_rows(list(self._attached.values()), self._n_internal + n_ghost):
             f._resize(self._n_internal, self._n_internal, self.num_nodes)
+
+    def _zero_ghost_rows(self):
+        """Zero the ghost rows of every field, keeping the ghost count and the fields'
+        arrays: what ``set_ghost_count(0)`` and growing the count back leave in them (the
+        boundaries make their ghosts anew in the same rows, see
+        :func:`spheral.boundaries.base.renew_ghost_nodes`)."""
+        _zero_ghost_rows(list(self._attached.values()), self._n_internal)
 
     def resize(self, n_internal):
         """Change the number of internal nodes (ghosts are dropped; kept values preserved)."""

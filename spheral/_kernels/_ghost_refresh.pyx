@@ -273,3 +273,18 @@ cdef int _zero_rows(object buf, Py_ssize_t lo, Py_ssize_t hi) except -1:
     finally:
         PyBuffer_Release(&view)
     return 0
+
+
+def zero_ghost_rows(list refs, Py_ssize_t n_internal):
+    """Set every row from ``n_internal`` on to 0.0 in the Fields behind ``refs`` (weak
+    references), keeping their row counts and arrays: the values a zeroed and regrown
+    ghost count gives (``resize_ghost_rows``), for ghosts made anew in the rows they had."""
+    cdef object ref, f
+    cdef Py_ssize_t n_total
+    for ref in refs:
+        f = ref()
+        if f is None:
+            continue
+        n_total = f._data.shape[0]
+        if n_total > n_internal:
+            _zero_rows(f._data, n_internal, n_total)

@@ -333,15 +333,29 @@ class Boundary:
         # a divided problem: every rank makes its ghosts in the band of the whole problem
         self._domain = domain_boundary(db)
         for nl in db.node_lists:
-            self._check_dim(nl)
-            s = self._entry(nl, create=True)
-            control, extra = self._select(nl, float(extent_factor))
-            control = np.ascontiguousarray(control, dtype=np.int64)
+            self._make_ghosts(nl, float(extent_factor))
+
+    def _make_ghosts(self, nl, extent_factor, first=None):
+        """This boundary's ghosts on ``nl``, positioned; returns the row after the last.
+
+        They go after every node present (``first`` None), or from row ``first`` on, with
+        the controls chosen among the rows before it (:func:`renew_ghost_nodes`), in rows
+        that are added only where the node list has too few."""
+        self._check_dim(nl)
+        s = self._entry(nl, create=True)
+        if first is None:
+            control, extra = self._select(nl, extent_factor)
+        else:
+            control, extra = self._select(nl, extent_factor, first)
+        control = np.ascontiguousarray(control, dtype=np.int64)
+        if first is None:
             first = _append_ghosts(nl, control.size)
-            s.replace_ghosts(control, np.arange(first, first + control.size, dtype=np.int64),
-                             {k: np.asarray(v) for k, v in extra.items()},
-                             self._geometry_key())
-            self._update(s)
+        elif first + control.size > nl.num_nodes:
+            nl.set_ghost_count(first + control.size - nl.n_internal)
+        s.replace_ghosts(control, np.arange(first, first + control.size, dtype=np.int64),
+                         {k: np.asarray(v) for k, v in extra.items()}, self._geometry_key())
+        self._update(s)
+        return first + control.size
 
     def update_ghost_nodes(self, db=None):
         """Recompute ghost positions and H from their controls (all known node lists)."""
@@ -623,6 +637,35 @@ class Boundary:
 
     def _enforce_positions(self, x):
         return x
+
+
+def renew_ghost_nodes(db, boundaries):
+    """Make the ghosts of ``boundaries`` anew, as zeroing every ghost count of ``db`` and
+    calling each boundary's ``set_ghost_nodes(db)`` in turn does, but in the rows the
+    ghosts had: the ghost rows of every field are zeroed, each boundary chooses its
+    controls among the rows before its first ghost, and the ghost counts change only
+    where the number of ghosts did. Ghosts that come out as before therefore keep the
+    fields' arrays, and the values are those of the other way bit for bit.
+
+    For the boundaries :func:`renews_ghosts` accepts, on a problem not divided between
+    MPI ranks."""
+    rows = {}
+    for nl in db.node_lists:
+        nl._zero_ghost_rows()
+        rows[nl.name] = nl.n_internal
+    for b in boundaries:
+        b._domain = None
+        for nl in db.node_lists:
+            rows[nl.name] = b._make_ghosts(nl, 1.0, rows[nl.name])
+    for nl in db.node_lists:
+        nl.set_ghost_count(rows[nl.name] - nl.n_internal)
+
+
+def renews_ghosts(boundaries):
+    """True when every boundary's own class (not a subclass of it) declares that
+    :func:`renew_ghost_nodes` can make its ghosts (``_renews_ghosts`` in the class body:
+    ReflectingBoundary and PeriodicBoundary, whose ``_select`` takes the row count)."""
+    return all(type(b).__dict__.get("_renews_ghosts", False) is True for b in boundaries)
 
 
 def cull_ghost_nodes(db, boundaries, cm=None, rebuild=True):

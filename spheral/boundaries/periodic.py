@@ -42,6 +42,8 @@ class PeriodicBoundary(Boundary):
     >>> px = sph.PeriodicBoundary((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (-1.0, 0.0))  # doctest: +SKIP
     """
 
+    _renews_ghosts = True      # see spheral.boundaries.base.renew_ghost_nodes
+
     def __init__(self, point1, normal1, point2, normal2):
         super().__init__()
         self.plane1 = _Plane(point1, normal1, "PeriodicBoundary (plane 1)")
@@ -70,11 +72,12 @@ class PeriodicBoundary(Boundary):
         """Translation from plane 1 to plane 2 (``L n1``)."""
         return self._shift.copy()
 
-    def _select(self, nl, extent_factor):
-        x = nl.position.all_values
+    def _select(self, nl, extent_factor, rows=None):
+        # (rows: only the first rows of the node list, see renew_ghost_nodes)
+        x = nl.position.all_values[:rows]
         d1 = self.plane1.signed_distance(x)
         d2 = self.plane2.signed_distance(x)
-        R = support_radius(nl.H.all_values, nl.kernel_extent * extent_factor)
+        R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
         rmax = self._band(R, (np.abs(d1) < R) | (np.abs(d2) < R))
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {"sign": np.empty(0)}

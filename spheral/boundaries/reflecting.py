@@ -45,6 +45,8 @@ class ReflectingBoundary(Boundary):
     >>> wall = sph.ReflectingBoundary(point=(0.0,), normal=(1.0,))   # doctest: +SKIP
     """
 
+    _renews_ghosts = True      # see spheral.boundaries.base.renew_ghost_nodes
+
     def __init__(self, point, normal):
         super().__init__()
         self.plane = _Plane(point, normal, "ReflectingBoundary")
@@ -63,10 +65,11 @@ class ReflectingBoundary(Boundary):
     def normal(self):
         return self.plane.normal.copy()
 
-    def _select(self, nl, extent_factor):
-        x = nl.position.all_values
+    def _select(self, nl, extent_factor, rows=None):
+        # (rows: only the first rows of the node list, see renew_ghost_nodes)
+        x = nl.position.all_values[:rows]
         d = self.plane.signed_distance(x)
-        R = support_radius(nl.H.all_values, nl.kernel_extent * extent_factor)
+        R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
         rmax = self._band(R, np.abs(d) < R)
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {}

@@ -6,7 +6,9 @@ boundary, and the connectivity map is rebuilt only if some package requires it. 
 boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-seen order:
 
 * creation: every node list's ghost count is zeroed, then ``b.set_ghost_nodes(db)`` and
-  ``b.update_ghost_nodes(db)`` for each boundary, then ``b.set_violation_nodes(db)``;
+  ``b.update_ghost_nodes(db)`` for each boundary, then ``b.set_violation_nodes(db)``
+  (the built-in planar boundaries of an undivided problem make the same ghosts in the
+  rows they had, :func:`spheral.boundaries.base.renew_ghost_nodes`);
   after the connectivity map is built, the ghosts in no pair with an internal node are
   culled when the integrator's ``cull_ghost_nodes`` is set, no package needs ghost,
   overlap or intersection connectivity and every boundary allows it
@@ -21,7 +23,7 @@ boundary API used (``spheral.boundaries``), for each boundary ``b`` in first-see
 import time
 
 from ..boundaries._plan import refresh_fields
-from ..boundaries.base import Boundary
+from ..boundaries.base import Boundary, renew_ghost_nodes, renews_ghosts
 from ..boundaries.distributed import DistributedBoundary, domain_boundary
 from ..errors import BoundaryError, PhysicsError
 from ..field import Field
@@ -148,15 +150,21 @@ class GhostsAndConnectivity:
         if boundaries:
             t0 = _perf()
             self._where = ("set_ghost_nodes", None)
-            for nl in db.node_lists:
-                nl.set_ghost_count(0)
+            # the built-in planar boundaries make their ghosts in the rows they had (the
+            # same values; the fields keep their arrays while the counts stay)
+            renew = renews_ghosts(boundaries) and domain_boundary(db) is None
+            if not renew:
+                for nl in db.node_lists:
+                    nl.set_ghost_count(0)
             doubled = []
             try:
                 if self.require_overlap_connectivity:
                     for nl in db.node_lists:
                         doubled.append((nl, nl.kernel_extent))
                         nl.kernel_extent = 2.0 * nl.kernel_extent
-                for b in boundaries:
+                if renew:
+                    renew_ghost_nodes(db, boundaries)
+                for b in boundaries if not renew else ():
                     b.set_ghost_nodes(db)
                     if not _positions_its_ghosts(b):
                         b.update_ghost_nodes(db)

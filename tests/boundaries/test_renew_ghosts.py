@@ -1,0 +1,105 @@
+"""renew_ghost_nodes: the integrators' way of making the ghosts of the built-in planar
+boundaries anew in the rows they had. It must leave every field exactly as zeroing the
+ghost counts and calling each boundary's set_ghost_nodes in turn does (the protocol), as
+the nodes move and the ghost counts grow and shrink, with chained ghosts at corners."""
+
+import numpy as np
+import pytest
+
+import spheral as sph
+from spheral.boundaries import PeriodicBoundary, ReflectingBoundary
+from spheral.boundaries.base import renew_ghost_nodes, renews_ghosts
+
+
+def _walls(kind):
+    if kind == "corner":          # two mirrors: the second images the first one's ghosts
+        return [ReflectingBoundary((0.0, 0.0), (1.0, 0.0)),
+                ReflectingBoundary((0.0, 0.0), (0.0, 1.0))]
+    if kind == "periodic":        # a periodic pair in x, then a mirror in y
+        return [PeriodicBoundary((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (-1.0, 0.0)),
+                ReflectingBoundary((0.0, 0.0), (0.0, 1.0))]
+    return [ReflectingBoundary((0.0, 0.0), (1.0, 0.0))]
+
+
+def _problem(kind, seed=3, n=300):
+    rng = np.random.default_rng(seed)
+    gas = sph.FluidNodeList("gas", n=n, dim=2)
+    dust = sph.FluidNodeList("dust", n=n // 3, dim=2)
+    for nl in (gas, dust):
+        nl.position[:] = 0.02 + 0.96 * rng.random((nl.n_internal, 2))
+        A = rng.normal(scale=2.0, size=(nl.n_internal, 2, 2))
+        nl.H.values[:] = np.einsum("nij,nkj->nik", A, A) + 12.0 * np.eye(2)
+        nl.velocity[:] = rng.normal(size=(nl.n_internal, 2))
+        nl.mass[:] = rng.random(nl.n_internal)
+    return sph.DataBase([gas, dust]), _walls(kind)
+
+
+def _protocol(db, walls):
+    for nl in db.node_lists:
+        nl.set_ghost_count(0)
+    for b in walls:
+        b.set_ghost_nodes(db)
+
+
+def _rows(db):
+    return {(nl.name, name): np.array(f.all_values, copy=True)
+            for nl in db.node_lists for name, f in nl.fields.items()}
+
+
+def _spoil_ghost_rows(db):
+    # what the previous step left in the ghost rows of fields no boundary refreshes
+    for nl in db.node_lists:
+        nl.mass.all_values[nl.n_internal:] = 7.5
+        nl.velocity.all_values[nl.n_internal:] = -3.0
+
+
+@pytest.mark.parametrize("kind", ["one wall", "corner", "periodic"])
+def test_renewed_ghosts_are_the_protocol_s_bit_for_bit(kind):
+    db_a, walls_a = _problem(kind)
+    db_b, walls_b = _problem(kind)
+    rng = np.random.default_rng(11)
+    counts = set()
+    for step in range(12):
+        # the nodes move (some out of and into the bands), and h grows and shrinks, so the
+        # ghost counts change between steps
+        dx = rng.normal(scale=0.01, size=(db_a.node_lists[0].n_internal, 2))
+        scale = 1.0 + 0.25 * np.sin(step)
+        for db in (db_a, db_b):
+            gas = db.node_lists[0]
+            gas.position[:] = np.clip(gas.position.values + dx, 1e-3, 1.0 - 1e-3)
+            gas.H.values[:] = gas.H.values * (scale if step % 2 else 1.0 / scale)
+            _spoil_ghost_rows(db)
+        _protocol(db_a, walls_a)
+        renew_ghost_nodes(db_b, walls_b)
+        a, b = _rows(db_a), _rows(db_b)
+        assert a.keys() == b.keys()
+        for key in a:
+            assert a[key].shape == b[key].shape, (step, key)
+            assert np.array_equal(a[key], b[key]), (step, key)
+        for wa, wb in zip(walls_a, walls_b):
+            for nl_a, nl_b in zip(db_a.node_lists, db_b.node_lists):
+                assert np.array_equal(wa.control_nodes(nl_a), wb.control_nodes(nl_b))
+                assert np.array_equal(wa.ghost_nodes(nl_a), wb.ghost_nodes(nl_b))
+        counts.add(db_b.node_lists[0].n_ghost)
+    assert len(counts) > 3        # the ghost counts did change
+
+
+def test_unchanged_ghosts_keep_the_fields_arrays():
+    db, walls = _problem("corner")
+    renew_ghost_nodes(db, walls)
+    gas = db.node_lists[0]
+    arrays = {name: f._data for name, f in gas.fields.items()}
+    n_ghost = gas.n_ghost
+    renew_ghost_nodes(db, walls)
+    assert gas.n_ghost == n_ghost
+    assert all(f._data is arrays[name] for name, f in gas.fields.items())
+
+
+def test_only_the_built_in_planar_classes_are_renewed():
+    class Wall(ReflectingBoundary):
+        pass
+
+    assert renews_ghosts(_walls("periodic"))
+    assert not renews_ghosts([Wall((0.0,), (1.0,))])
+    assert not renews_ghosts([sph.ConstantVelocityBoundary(sph.FluidNodeList("a", n=2, dim=1),
+                                                            [0])])
