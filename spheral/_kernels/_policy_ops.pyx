@@ -96,19 +96,63 @@ def first_bad_increment(const double[::1] f, const double[::1] df, double m):
     return bad
 
 
-def increment(double[::1] f, const double[::1] df, double m):
-    """f += m * df, unless some result is non-finite. Returns -1 or the first bad index."""
-    cdef Py_ssize_t n = f.shape[0], i, bad = -1
-    if df.shape[0] != n:
-        raise ValueError("increment: size mismatch")
+cdef Py_ssize_t _first_bad(const double* a, Py_ssize_t n) noexcept nogil:
+    cdef Py_ssize_t i
+    if _sum_finite(a, n):
+        return -1
+    for i in range(n):
+        if not isfinite(a[i]):
+            return i
+    return -1
+
+
+cdef Py_ssize_t apply_op(int op, double* f, const double* src, double m, double lo,
+                         double hi, Py_ssize_t n) noexcept nogil:
+    """The op on ``n`` entries, check then write: -1, or the first index whose result is
+    not finite (then nothing is written)."""
+    cdef Py_ssize_t i, bad
+    if n == 0:
+        return -1
+    if op == OP_INCREMENT or op == OP_INCREMENT_BOUNDED:
+        bad = _first_bad_increment(f, src, m, n)
+    else:
+        bad = _first_bad(src, n)
+    if bad >= 0:
+        return bad
+    if op == OP_INCREMENT:
+        for i in range(n):
+            f[i] += m * src[i]
+    elif op == OP_INCREMENT_BOUNDED:
+        for i in range(n):
+            f[i] = _clamp(f[i] + m * src[i], lo, hi)
+    elif op == OP_REPLACE:
+        for i in range(n):
+            f[i] = src[i]
+    elif op == OP_REPLACE_BOUNDED:
+        for i in range(n):
+            f[i] = _clamp(src[i], lo, hi)
+    else:
+        for i in range(n):
+            # fmax(f, new) for a finite new: a NaN f is replaced too
+            f[i] = src[i] if (src[i] > f[i] or f[i] != f[i]) else f[i]
+    return -1
+
+
+cdef Py_ssize_t _op(int op, double[::1] f, const double[::1] src, double m, double lo,
+                    double hi, str name) except? -2:
+    cdef Py_ssize_t n = f.shape[0], bad
+    if src.shape[0] != n:
+        raise ValueError(f"{name}: size mismatch")
     if n == 0:
         return -1
     with nogil:
-        bad = _first_bad_increment(&f[0], &df[0], m, n)
-        if bad < 0:
-            for i in range(n):
-                f[i] += m * df[i]
+        bad = apply_op(op, &f[0], &src[0], m, lo, hi, n)
     return bad
+
+
+def increment(double[::1] f, const double[::1] df, double m):
+    """f += m * df, unless some result is non-finite. Returns -1 or the first bad index."""
+    return _op(OP_INCREMENT, f, df, m, 0.0, 0.0, "increment")
 
 
 def accumulate(double[::1] acc, const double[::1] df):
@@ -123,27 +167,7 @@ def accumulate(double[::1] acc, const double[::1] df):
 
 def increment_bounded(double[::1] f, const double[::1] df, double m, double lo, double hi):
     """f = clamp(f + m * df, lo, hi). Returns -1 or the first bad index."""
-    cdef Py_ssize_t n = f.shape[0], i, bad = -1
-    if df.shape[0] != n:
-        raise ValueError("increment_bounded: size mismatch")
-    if n == 0:
-        return -1
-    with nogil:
-        bad = _first_bad_increment(&f[0], &df[0], m, n)
-        if bad < 0:
-            for i in range(n):
-                f[i] = _clamp(f[i] + m * df[i], lo, hi)
-    return bad
-
-
-cdef Py_ssize_t _first_bad(const double* a, Py_ssize_t n) noexcept nogil:
-    cdef Py_ssize_t i
-    if _sum_finite(a, n):
-        return -1
-    for i in range(n):
-        if not isfinite(a[i]):
-            return i
-    return -1
+    return _op(OP_INCREMENT_BOUNDED, f, df, m, lo, hi, "increment_bounded")
 
 
 def first_nonfinite(const double[::1] a):
@@ -158,48 +182,17 @@ def first_nonfinite(const double[::1] a):
 
 def replace(double[::1] f, const double[::1] new):
     """f = new, unless ``new`` has a non-finite entry. Returns -1 or the first bad index."""
-    cdef Py_ssize_t n = f.shape[0], i, bad = -1
-    if new.shape[0] != n:
-        raise ValueError("replace: size mismatch")
-    if n == 0:
-        return -1
-    with nogil:
-        bad = _first_bad(&new[0], n)
-        if bad < 0:
-            for i in range(n):
-                f[i] = new[i]
-    return bad
+    return _op(OP_REPLACE, f, new, 0.0, 0.0, 0.0, "replace")
 
 
 def replace_bounded(double[::1] f, const double[::1] new, double lo, double hi):
     """f = clamp(new, lo, hi). Returns -1 or the first bad index."""
-    cdef Py_ssize_t n = f.shape[0], i, bad = -1
-    if new.shape[0] != n:
-        raise ValueError("replace_bounded: size mismatch")
-    if n == 0:
-        return -1
-    with nogil:
-        bad = _first_bad(&new[0], n)
-        if bad < 0:
-            for i in range(n):
-                f[i] = _clamp(new[i], lo, hi)
-    return bad
+    return _op(OP_REPLACE_BOUNDED, f, new, 0.0, lo, hi, "replace_bounded")
 
 
 def max_replace(double[::1] f, const double[::1] new):
     """f = max(f, new). Returns -1 or the first bad index."""
-    cdef Py_ssize_t n = f.shape[0], i, bad = -1
-    if new.shape[0] != n:
-        raise ValueError("max_replace: size mismatch")
-    if n == 0:
-        return -1
-    with nogil:
-        bad = _first_bad(&new[0], n)
-        if bad < 0:
-            for i in range(n):
-                # fmax(f, new) for a finite new: a NaN f is replaced too
-                f[i] = new[i] if (new[i] > f[i] or f[i] != f[i]) else f[i]
-    return bad
+    return _op(OP_MAX_REPLACE, f, new, 0.0, 0.0, 0.0, "max_replace")
 
 
 def clamp_to_domain(double[::1] v, double lo, double hi, double tol):

@@ -130,6 +130,11 @@ def _own_methods(cls):
 
 import numpy as np
 
+from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_FORMAT, PyBUF_WRITABLE,
+                             PyBuffer_Release, PyObject_GetBuffer)
+
+from spheral._kernels._policy_ops cimport (apply_op, OP_INCREMENT, OP_INCREMENT_BOUNDED,
+                                           OP_MAX_REPLACE, OP_REPLACE, OP_REPLACE_BOUNDED)
 from spheral._kernels import _eos
 from spheral._kernels import _sph
 from spheral._kernels import _policy_ops as _c
@@ -154,6 +159,49 @@ cdef object _flat_internal(object field):
     if field._zero_pending:
         field._zeroed()
     return field._data[:field._node_list._n_internal].reshape(-1)
+
+
+cdef Py_ssize_t _NOT_PLAIN = -3
+
+
+cdef Py_ssize_t _field_op(int op, object dst, object src, double m, double lo,
+                          double hi) except -2:
+    # the op of _policy_ops.apply_op over the internal values of the Fields dst (written)
+    # and src (the same node list and value shape), read in place through the buffer
+    # protocol: -1 when done, the first bad flat index when nothing was written, or
+    # _NOT_PLAIN when the storage is not two C-contiguous float64 arrays of equal size
+    cdef Py_buffer bd, bs
+    cdef Py_ssize_t rows = dst._node_list._n_internal, n = 0, bad = _NOT_PLAIN
+    cdef object a, b
+    if dst._zero_pending:
+        dst._zeroed()
+    if src._zero_pending:
+        src._zeroed()
+    a = dst._data
+    b = src._data
+    try:
+        PyObject_GetBuffer(a, &bd, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT)
+    except BufferError:
+        return _NOT_PLAIN
+    try:
+        try:
+            PyObject_GetBuffer(b, &bs, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT)
+        except BufferError:
+            return _NOT_PLAIN
+        try:
+            if (bd.len == bs.len and bd.ndim >= 1 and bs.ndim >= 1
+                    and bd.shape[0] == bs.shape[0] and bd.shape[0] >= rows
+                    and bd.format[0] == c'd' and bd.format[1] == 0
+                    and bs.format[0] == c'd' and bs.format[1] == 0):
+                if bd.shape[0] > 0:
+                    n = (bd.len // 8 // bd.shape[0]) * rows
+                with nogil:
+                    bad = apply_op(op, <double*>bd.buf, <const double*>bs.buf, m, lo, hi, n)
+        finally:
+            PyBuffer_Release(&bs)
+    finally:
+        PyBuffer_Release(&bd)
+    return bad
 
 
 cdef bint _number(object v):
@@ -214,6 +262,11 @@ cdef bint _compiled(int kind, str key, object policy, object state, object deriv
             df = derivs._storage.get(k)
             if type(df) is not field_type or df._node_list is not nl or df._shape != f._shape:
                 return False
+        if len(dkeys) == 1:
+            bad = _field_op(OP_INCREMENT if kind == K_INCREMENT else OP_INCREMENT_BOUNDED, f,
+                            df, m, lo, hi)
+            if bad != _NOT_PLAIN:
+                return bad < 0
         flat = _flat_internal(f)
         if not dkeys:
             acc = np.zeros(flat.shape[0])
@@ -233,6 +286,11 @@ cdef bint _compiled(int kind, str key, object policy, object state, object deriv
     new = derivs._storage.get("new " + key)
     if type(new) is not field_type or new._node_list is not nl or new._shape != f._shape:
         return False
+    bad = _field_op(OP_REPLACE if kind == K_PURE_REPLACE or kind == K_REPLACE
+                    else OP_MAX_REPLACE if kind == K_MAX_REPLACE else OP_REPLACE_BOUNDED,
+                    f, new, 0.0, lo, hi)
+    if bad != _NOT_PLAIN:
+        return bad < 0
     flat = _flat_internal(f)
     dflat = _flat_internal(new)
     if kind == K_PURE_REPLACE or kind == K_REPLACE:
