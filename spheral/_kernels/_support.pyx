@@ -56,3 +56,47 @@ def isotropic_radii(const double[:, ::1] H, double extent, double[::1] R, uint8_
                 aniso[i] = 1
                 count += 1
     return count
+
+
+# The planar boundaries' control nodes (ReflectingBoundary, PeriodicBoundary): the signed
+# distance of every node to a plane, the band of the nodes whose support crosses it, and
+# the nodes inside that band, in two passes instead of a dozen array operations. The
+# distance is sum_k (x_k - p_k) n_k, first axis first, as the compiled ghost refresh
+# mirrors positions (exact for planes aligned with the axes, as numpy's product is).
+
+import numpy as np
+
+
+def plane_band(const double[:, ::1] x, const double[::1] R, const double[::1] point,
+               const double[::1] normal, double[::1] d):
+    """Fill ``d`` with the signed distances of the rows of ``x`` to the plane; return the
+    largest ``R[i]`` over the rows with ``|d[i]| < R[i]`` (0.0 when there is none)."""
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, k
+    cdef double s, best = 0.0
+    cdef bint any_ = False
+    if R.shape[0] != n or d.shape[0] != n or point.shape[0] != dim or normal.shape[0] != dim:
+        raise ValueError("plane_band: sizes of x, R, d, point and normal do not agree")
+    with nogil:
+        for i in range(n):
+            s = (x[i, 0] - point[0]) * normal[0]
+            for k in range(1, dim):
+                s = s + (x[i, k] - point[k]) * normal[k]
+            d[i] = s
+            if fabs(s) < R[i]:
+                if not any_ or R[i] > best:
+                    best = R[i]
+                any_ = True
+    return best
+
+
+def plane_controls(const double[::1] d, double rmax):
+    """The rows with ``0 <= d[i] <= rmax``, ascending (int64)."""
+    cdef Py_ssize_t n = d.shape[0], i, count = 0
+    out = np.empty(n, dtype=np.int64)
+    cdef long long[::1] o = out
+    with nogil:
+        for i in range(n):
+            if d[i] >= 0.0 and d[i] <= rmax:
+                o[count] = i
+                count += 1
+    return out[:count]

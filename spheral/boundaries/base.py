@@ -620,7 +620,11 @@ class Boundary:
         divided between MPI ranks the largest over every rank (a collective call, made by
         every rank for every node list), so that the ghosts are those of the whole
         problem."""
-        local = float(R[touching].max()) if touching.any() else 0.0
+        return self._whole_band(float(R[touching].max()) if touching.any() else 0.0)
+
+    def _whole_band(self, local):
+        """The band width ``local`` of this rank's nodes, as :meth:`_band` returns it: the
+        largest over every rank on a divided problem (a collective call)."""
         domain = getattr(self, "_domain", None)
         if domain is not None:
             local = float(domain.comm.allreduce(local, op=_max_op()))

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from .._kernels import _support
 from ..errors import BoundaryError
 from .base import Boundary, _key_of, _Plane, support_radius
 
@@ -75,19 +76,20 @@ class PeriodicBoundary(Boundary):
     def _select(self, nl, extent_factor, rows=None):
         # (rows: only the first rows of the node list, see renew_ghost_nodes)
         x = nl.position.all_values[:rows]
-        d1 = self.plane1.signed_distance(x)
-        d2 = self.plane2.signed_distance(x)
         R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
-        rmax = self._band(R, (np.abs(d1) < R) | (np.abs(d2) < R))
+        d1, d2 = np.empty(x.shape[0]), np.empty(x.shape[0])
+        p1, p2 = self.plane1, self.plane2
+        rmax = self._whole_band(max(_support.plane_band(x, R, p1.point, p1.normal, d1),
+                                    _support.plane_band(x, R, p2.point, p2.normal, d2)))
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {"sign": np.empty(0)}
         if not rmax < self.period:
             raise BoundaryError(
                 f"PeriodicBoundary: node list {nl.name!r} has kernel support {rmax} reaching "
                 f"beyond the period {self.period}; refine the resolution or enlarge the box")
-        c1 = ((d1 >= 0.0) & (d1 <= rmax)).nonzero()[0]
-        c2 = ((d2 >= 0.0) & (d2 <= rmax)).nonzero()[0]
-        control = np.concatenate([c1, c2]).astype(np.int64)
+        c1 = _support.plane_controls(d1, rmax)
+        c2 = _support.plane_controls(d2, rmax)
+        control = np.concatenate([c1, c2])
         sign = np.concatenate([np.ones(c1.size), -np.ones(c2.size)])
         return control, {"sign": sign, "offset": sign[:, None] * self._shift}
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from .._kernels import _support
 from ..errors import BoundaryError
 from .base import Boundary, _key_of, _Plane, support_radius
 
@@ -68,16 +69,17 @@ class ReflectingBoundary(Boundary):
     def _select(self, nl, extent_factor, rows=None):
         # (rows: only the first rows of the node list, see renew_ghost_nodes)
         x = nl.position.all_values[:rows]
-        d = self.plane.signed_distance(x)
         R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
-        rmax = self._band(R, np.abs(d) < R)
+        d = np.empty(x.shape[0])
+        plane = self.plane
+        rmax = self._whole_band(_support.plane_band(x, R, plane.point, plane.normal, d))
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {}
         if not np.isfinite(rmax):
             raise BoundaryError(
                 f"ReflectingBoundary: node list {nl.name!r} has a node with singular H near the "
                 "plane; its kernel support is unbounded")
-        return ((d >= 0.0) & (d <= rmax)).nonzero()[0].astype(np.int64), {}
+        return _support.plane_controls(d, rmax), {}
 
     def _map_positions(self, s, xc):
         return self._mirror(xc)

@@ -103,3 +103,31 @@ def test_only_the_built_in_planar_classes_are_renewed():
     assert not renews_ghosts([Wall((0.0,), (1.0,))])
     assert not renews_ghosts([sph.ConstantVelocityBoundary(sph.FluidNodeList("a", n=2, dim=1),
                                                             [0])])
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_plane_band_and_controls_match_numpy(dim):
+    """The compiled control choice of the planar boundaries against its numpy reference:
+    oblique planes, nodes on the plane, behind it, an infinite and a NaN radius."""
+    from spheral._kernels import _support
+
+    rng = np.random.default_rng(dim)
+    n = 500
+    x = rng.uniform(-0.3, 1.0, (n, dim))
+    R = rng.uniform(0.01, 0.2, n)
+    p = rng.uniform(0.0, 0.2, dim)
+    normal = rng.normal(size=dim)
+    normal /= np.linalg.norm(normal)
+    x[0] = p                                   # on the plane
+    R[1], R[2] = np.inf, np.nan
+    d = np.empty(n)
+    band = _support.plane_band(x, R, p, normal, d)
+    d_ref = np.sum((x - p) * normal, axis=1) if dim > 1 else (x[:, 0] - p[0]) * normal[0]
+    assert np.allclose(d, d_ref, rtol=0, atol=1e-15)
+    touching = np.abs(d) < R
+    assert band == (R[touching].max() if touching.any() else 0.0)
+    for rmax in (0.05, band, np.inf):
+        assert np.array_equal(_support.plane_controls(d, rmax),
+                              ((d >= 0.0) & (d <= rmax)).nonzero()[0])
+    far = np.full((4, dim), 5.0)
+    assert _support.plane_band(far, np.full(4, 0.1), p, normal, np.empty(4)) == 0.0
