@@ -153,6 +153,9 @@ cdef extern from *:
 cdef enum:
     RADIX_BITS = 11
     RADIX_SIZE = 2048
+    # at most this many keys are merge sorted: each radix pass clears and scans
+    # RADIX_SIZE counters, which costs more than the n log n merges of a short list
+    MERGE_SORT_MAX = 1024
 
 
 cdef inline double now_seconds() noexcept nogil:
@@ -229,6 +232,57 @@ cdef inline void morton_decode(int dim, uint64_t m, int64_t* c) noexcept nogil:
 
 # -- LSD radix sort of uint64 keys with an int64 payload (11-bit digits) -------------------
 
+cdef inline int merge_sort(uint64_t* keys, int64_t* vals, int64_t n, uint64_t* tk,
+                           int64_t* tv) noexcept nogil:
+    """Stable ascending sort of keys carrying vals, bottom-up merges between the arrays
+    and the scratch ``tk``/``tv``; returns as radix_sort does (the same order: a stable
+    sort's result is unique)."""
+    cdef uint64_t* sk = keys
+    cdef uint64_t* dk = tk
+    cdef int64_t* sv = vals
+    cdef int64_t* dv = tv
+    cdef uint64_t* xk
+    cdef int64_t* xv
+    cdef int64_t w = 1, lo, mid, hi, a, b, o
+    cdef int in_tmp = 0
+    while w < n:
+        lo = 0
+        while lo < n:
+            mid = lo + w if lo + w < n else n
+            hi = lo + 2 * w if lo + 2 * w < n else n
+            a, b, o = lo, mid, lo
+            while a < mid and b < hi:
+                if sk[b] < sk[a]:
+                    dk[o] = sk[b]
+                    dv[o] = sv[b]
+                    b += 1
+                else:
+                    dk[o] = sk[a]
+                    dv[o] = sv[a]
+                    a += 1
+                o += 1
+            while a < mid:
+                dk[o] = sk[a]
+                dv[o] = sv[a]
+                a += 1
+                o += 1
+            while b < hi:
+                dk[o] = sk[b]
+                dv[o] = sv[b]
+                b += 1
+                o += 1
+            lo = hi
+        xk = sk
+        sk = dk
+        dk = xk
+        xv = sv
+        sv = dv
+        dv = xv
+        in_tmp = 1 - in_tmp
+        w *= 2
+    return in_tmp
+
+
 cdef inline int radix_sort(uint64_t* keys, int64_t* vals, int64_t n, uint64_t* tk, int64_t* tv,
                            int64_t* count) noexcept nogil:
     """Stable ascending sort of keys carrying vals; digits equal in all keys are skipped.
@@ -245,6 +299,8 @@ cdef inline int radix_sort(uint64_t* keys, int64_t* vals, int64_t n, uint64_t* t
     cdef int64_t* dv
     if n == 0:
         return 0
+    if n <= MERGE_SORT_MAX:
+        return merge_sort(keys, vals, n, tk, tv)
     k0 = keys[0]
     for i in range(n):
         allbits |= keys[i] ^ k0

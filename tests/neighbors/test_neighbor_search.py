@@ -254,9 +254,12 @@ def test_bad_arguments():
         neighbor_pairs(np.zeros((3, 2)), h=1.0, kernel_extent=0.0)
 
 
-def test_morton_order_matches_bit_interleaving(dim, rng):
-    x = rng.random((2000, dim))
-    x[:10] = x[10:20]           # ties keep input order
+@pytest.mark.parametrize("n", [2000, 1025, 1024, 333, 17, 2, 1])
+def test_morton_order_matches_bit_interleaving(dim, rng, n):
+    """Both sorts of the search (merges up to 1024 keys, radix passes above) are the
+    stable order."""
+    x = rng.random((n, dim))
+    x[:n // 4] = x[n // 4:2 * (n // 4)]           # ties keep input order
     order = morton_order(x)
     ref = np.argsort(morton_keys(x, x.min(0), x.max(0)), kind="stable")
     assert np.array_equal(order, ref)
