@@ -12,6 +12,9 @@ Figures, each printed beside those recorded for commit 45867f0 in
   builtins included (``pstats.Stats.total_calls``);
 * ``noh1d us/step``: microseconds per step of the same run without the profiler, best of
   3 runs of 200 steps;
+* ``noh1d us/step, batch``: the same steps, from the quickest batch of 25 of 5 runs, which
+  the machine's intermittent load moves less (not recorded for 45867f0: compare it with
+  ``--baseline``);
 * ``sod run s`` and ``sod L1 rho``: the built-in ``sod`` scene (450 nodes) with the
   defaults it had on 45867f0 (kernel WendlandC4, cfl 0.25), from build to goal time, best
   of 3, and its density error, which must not change;
@@ -87,6 +90,23 @@ def noh_us_per_step(steps=200, repeat=3):
     return 1e6 * best
 
 
+def noh_us_per_batch(runs=5, batches=8, steps=25):
+    """Microseconds per step of the quickest batch of ``steps`` steps, over ``runs`` runs
+    of ``batches`` batches (the steps ``noh_us_per_step`` times, 200 per run), in one
+    process: a figure that a shared machine's intermittent load moves less than whole runs
+    (which ``noh_us_per_step`` times, as recorded for 45867f0)."""
+    best = np.inf
+    for _ in range(runs):
+        controller, integ = _readme_noh()
+        controller.step(10)
+        for _ in range(batches):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                integ.step(10.0)
+            best = min(best, (time.perf_counter() - t0) / steps)
+    return 1e6 * best
+
+
 def sod_run(repeat=3):
     from spheral import scenes
     from spheral.controller import Controller
@@ -122,7 +142,8 @@ def peak_memory_3d():
 
 
 def figures(quick):
-    now = {"noh1d calls/step": noh_calls_per_step(), "noh1d us/step": noh_us_per_step()}
+    now = {"noh1d calls/step": noh_calls_per_step(), "noh1d us/step": noh_us_per_step(),
+           "noh1d us/step, batch": noh_us_per_batch()}
     now["sod run s"], now["sod L1 rho"] = sod_run()
     if not quick:
         nodes, mib = peak_memory_3d()
@@ -142,7 +163,8 @@ def _figures_of(build, quick):
 
 
 def _best(a, b):
-    return {k: (min(a[k], b[k]) if k.endswith(("/step", " s")) else a[k]) for k in a}
+    return {k: (min(a[k], b[k]) if k.endswith(("/step", " s", ", batch")) else a[k])
+            for k in a}
 
 
 def main(argv=None):
