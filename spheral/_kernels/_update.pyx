@@ -209,7 +209,8 @@ cdef bint _number(object v):
 
 
 cdef bint _compiled(int kind, str key, object policy, object state, object derivs,
-                    double m, bint time_advance_only, object field_type) except -1:
+                    double m, bint time_advance_only, object field_type,
+                    dict kinds) except -1:
     cdef object f, nl, df, new, flat, acc, dflat, bounds, lo_v, hi_v, k
     cdef list dkeys
     cdef str name, suffix, sep, nl_name
@@ -218,7 +219,16 @@ cdef bint _compiled(int kind, str key, object policy, object state, object deriv
     cdef Py_ssize_t bad
     if kind == K_COMPATIBLE_ENERGY:
         if time_advance_only:
-            return False              # the increment fallback: the policy's own method
+            # the increment fallback (the policy's update_as_increment): its plain
+            # increment of the one energy field, when that is a standard compiled one
+            keys = state.keys_with_prefix("specific thermal energy|")
+            inc = getattr(policy, "_increment", None)
+            d = getattr(inc, "__dict__", None)
+            if (len(keys) != 1 or kinds.get(type(inc)) != K_INCREMENT
+                    or (d is not None and ("update" in d or "update_as_increment" in d))):
+                return False
+            return _compiled(K_INCREMENT, keys[0], inc, state, derivs, m, False, field_type,
+                             kinds)
         return _compatible_op(key, policy, state, derivs, m, field_type)
     f = state._storage.get(key)
     if type(f) is not field_type:
@@ -413,7 +423,7 @@ def apply_compiled(list order, object state, object derivs, double multiplier, d
             m = 0.0
             tdt = 0.0
         if kind != K_PYTHON and _compiled(kind, key, policy, state, derivs, m,
-                                          time_advance_only, field_type):
+                                          time_advance_only, field_type, kinds):
             continue
         saved = None
         if not _trusts_own_check(policy):
