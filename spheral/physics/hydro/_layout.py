@@ -48,9 +48,11 @@ class Layout:
         self.lists = db.fluid_node_lists
         self.names = tuple(nl.name for nl in self.lists)
         sizes = [nl.num_nodes for nl in self.lists]
-        self.offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
-        np.cumsum(sizes, out=self.offsets[1:])
-        self.n_total = int(self.offsets[-1])
+        ends = [0]
+        for n in sizes:
+            ends.append(ends[-1] + n)
+        self.offsets = np.array(ends, dtype=np.int64)
+        self.n_total = ends[-1]
         self.single = len(self.lists) == 1
         self.list_id = _list_ids(sizes)          # read-only
         self.all_fluid = all(isinstance(nl, FluidNodeList) for nl in db.node_lists)

@@ -655,8 +655,8 @@ class SPH(Physics):
             if not lay.single:
                 lay.scatter(cond, dfields(HFN.delta_specific_thermal_energy_conduction))
 
-        votes = np.full(4, np.inf)
-        where = np.full(4, -1, dtype=np.int64)
+        votes = np.array([np.inf] * 4)
+        where = np.array([-1] * 4, dtype=np.int64)
         fp = _passes.finish_pass(self._scratch, D, self.w0, self.correct_velocity_gradient,
                                  self.xsph, self.density_update == "sum", self.cfl)
         arrays = arrays + (DrhoDt, DxDt)
@@ -791,10 +791,10 @@ class SPH(Physics):
                               f"h = {h[i]:.6g}, cs + |v| = {c[i]:.6g}")
             return best, reason
         votes, where, offsets, names = self._votes
-        k = int(np.argmin(votes))
+        k = int(votes.argmin())
         node = int(where[k])
         if node < 0:
             return np.inf, "SPH: no internal nodes"
-        li = int(np.searchsorted(offsets, node, side="right") - 1)
+        li = int(offsets.searchsorted(node, side="right")) - 1
         return float(votes[k]), (f"SPH {_DT_KINDS[k]} limit: node {node - int(offsets[li])} of "
                                  f"node list {names[li]!r}, dt = {votes[k]:.6g}")
