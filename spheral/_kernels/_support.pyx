@@ -100,3 +100,57 @@ def plane_controls(const double[::1] d, double rmax):
                 o[count] = i
                 count += 1
     return out[:count]
+
+
+cdef inline double _distance(const double[:, ::1] x, Py_ssize_t i, const double[::1] p,
+                             const double[::1] nrm, Py_ssize_t dim) noexcept nogil:
+    cdef double s = (x[i, 0] - p[0]) * nrm[0]
+    cdef Py_ssize_t k
+    for k in range(1, dim):
+        s = s + (x[i, k] - p[k]) * nrm[k]
+    return s
+
+
+def plane_distances(const double[:, ::1] x, const double[::1] point,
+                    const double[::1] normal):
+    """The signed distances of the rows of ``x`` to the plane (float64, one per row)."""
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i
+    if point.shape[0] != dim or normal.shape[0] != dim:
+        raise ValueError("plane_distances: point and normal must have one entry per column")
+    out = np.empty(n)
+    cdef double[::1] d = out
+    with nogil:
+        for i in range(n):
+            d[i] = _distance(x, i, point, normal, dim)
+    return out
+
+
+def plane_behind(const double[:, ::1] x, const double[::1] point, const double[::1] normal):
+    """The rows of ``x`` on the far side of the plane (signed distance < 0), ascending."""
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, count = 0
+    if point.shape[0] != dim or normal.shape[0] != dim:
+        raise ValueError("plane_behind: point and normal must have one entry per column")
+    out = np.empty(n, dtype=np.int64)
+    cdef long long[::1] o = out
+    with nogil:
+        for i in range(n):
+            if _distance(x, i, point, normal, dim) < 0.0:
+                o[count] = i
+                count += 1
+    return out[:count]
+
+
+def plane_mirror(const double[:, ::1] x, const double[::1] point, const double[::1] normal):
+    """The mirror images of the rows of ``x`` through the plane, ``x - (2 d) n``."""
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, k
+    cdef double t
+    if point.shape[0] != dim or normal.shape[0] != dim:
+        raise ValueError("plane_mirror: point and normal must have one entry per column")
+    out = np.empty((n, dim))
+    cdef double[:, ::1] y = out
+    with nogil:
+        for i in range(n):
+            t = 2.0 * _distance(x, i, point, normal, dim)
+            for k in range(dim):
+                y[i, k] = x[i, k] - t * normal[k]
+    return out

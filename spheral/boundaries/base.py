@@ -26,6 +26,7 @@ boundary's affine map.
 
 import numpy as np
 
+from .._kernels import _support
 from ..errors import BoundaryError
 from ..field import Field, FieldList
 from ..field_names import HydroFieldNames as HFN, KEY_SEPARATOR
@@ -75,8 +76,6 @@ def support_radius(H, kernel_extent):
         :math:`R_i = \\eta / \\sigma_{min}(H_i)`, so :math:`|H_i r| \\le \\eta` implies
         :math:`|r| \\le R_i` (for isotropic :math:`H = I/h`, :math:`R = \\eta h`).
     """
-    from .._kernels import _support
-
     H = np.asarray(H, dtype=np.float64)
     n, dim = H.shape[0], H.shape[1]
     if n == 0:
@@ -119,7 +118,11 @@ class _Plane:
         return self.point.size
 
     def signed_distance(self, x):
-        return (x - self.point) @ self.normal
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2:
+            return (x - self.point) @ self.normal
+        # summed first axis first, as the compiled ghost refresh mirrors positions
+        return _support.plane_distances(np.ascontiguousarray(x), self.point, self.normal)
 
 
 class _NodeSets:

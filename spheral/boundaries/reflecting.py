@@ -85,8 +85,10 @@ class ReflectingBoundary(Boundary):
         return self._mirror(xc)
 
     def _mirror(self, x):
-        d = self.plane.signed_distance(x)
-        return x - 2.0 * d[:, None] * self.plane.normal
+        # x - (2 d) n, d summed first axis first (as the compiled ghost refresh mirrors)
+        plane = self.plane
+        return _support.plane_mirror(np.ascontiguousarray(x, dtype=np.float64), plane.point,
+                                     plane.normal)
 
     def _ghost_form(self):
         return ("mirror", (self.plane.point, self.plane.normal), self.operator)
@@ -95,7 +97,9 @@ class ReflectingBoundary(Boundary):
         return _key_of(self.plane.point, self.plane.normal, self.operator)
 
     def _violations(self, x):
-        return (self.plane.signed_distance(x) < 0.0).nonzero()[0]
+        plane = self.plane
+        return _support.plane_behind(np.ascontiguousarray(x, dtype=np.float64), plane.point,
+                                     plane.normal)
 
     def _enforce_positions(self, x):
         return self._mirror(x)

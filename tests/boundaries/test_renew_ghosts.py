@@ -131,3 +131,29 @@ def test_plane_band_and_controls_match_numpy(dim):
                               ((d >= 0.0) & (d <= rmax)).nonzero()[0])
     far = np.full((4, dim), 5.0)
     assert _support.plane_band(far, np.full(4, 0.1), p, normal, np.empty(4)) == 0.0
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_plane_distances_violations_and_mirrors_match_numpy(dim):
+    from spheral._kernels import _support
+
+    rng = np.random.default_rng(10 + dim)
+    x = rng.uniform(-0.5, 1.0, (300, dim))
+    p = rng.uniform(0.0, 0.2, dim)
+    normal = rng.normal(size=dim)
+    normal /= np.linalg.norm(normal)
+    x[0] = p
+    x[1] = np.nan
+    d_ref = np.sum((x - p) * normal, axis=1)
+    d = _support.plane_distances(x, p, normal)
+    assert np.allclose(d, d_ref, rtol=0, atol=1e-15, equal_nan=True)
+    assert np.array_equal(_support.plane_behind(x, p, normal), (d < 0.0).nonzero()[0])
+    assert np.allclose(_support.plane_mirror(x, p, normal), x - 2.0 * d[:, None] * normal,
+                       rtol=0, atol=1e-15, equal_nan=True)
+    # an axis-aligned plane: exactly numpy's arithmetic
+    axis = np.zeros(dim)
+    axis[-1] = -1.0
+    d_ax = (x - p) @ axis
+    assert np.array_equal(_support.plane_distances(x, p, axis), d_ax, equal_nan=True)
+    assert np.array_equal(_support.plane_mirror(x, p, axis), x - 2.0 * d_ax[:, None] * axis,
+                          equal_nan=True)
