@@ -374,11 +374,15 @@ cdef bint _compatible_op(str key, object policy, object state, object derivs, do
         return False
     refresh = policy._refresh_ghosts
     monotone = policy.weighting == "monotone"
-    if refresh is not None and nl._n_ghost:
+    predicted = policy.weighting == "predicted"
+    # (on a divided problem every rank takes part in the refresh, as in the policy's own
+    # method: it is an exchange)
+    if refresh is not None and (nl._n_ghost or nl.divided) and not predicted:
         refresh([vel, f] if monotone else [vel])
     u = f._data if monotone else None
-    if policy.weighting == "predicted":
-        u = policy.predicted_energies([f], [rate], m)[0]._data
+    if predicted:
+        # the velocity's ghosts in the same refresh as the predicted energies'
+        u = policy.predicted_energies([f], [rate], m, also=(vel,))[0]._data
     out = policy._rate_buffer(n_total)
     # looked up on _sph at each call, where the benchmarks time it as the energy pass
     sched = _threads._at_most_now(pairs.schedule)

@@ -462,11 +462,12 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             if _ops.increment(f.values, r, multiplier) >= 0:
                 self._raise_nonfinite(state, f, r, multiplier)
 
-    def predicted_energies(self, eps_fields, rates, multiplier):
+    def predicted_energies(self, eps_fields, rates, multiplier, also=()):
         """The specific thermal energies the ``"predicted"`` split weighs by: each node's
         energy at the end of the update by its own rate, ``u + multiplier * DepsDt``, in
         scratch Fields whose ghost rows image their sources (through the package's ghost
-        refresh), so that an image pair is split as its pair is."""
+        refresh, which also refreshes the Fields ``also`` when there is one), so that an
+        image pair is split as its pair is."""
         out = []
         for f, r in zip(eps_fields, rates):
             nl = f.node_list
@@ -479,7 +480,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
             out.append(p)
         if self._refresh_ghosts is not None and any(f.node_list.n_ghost or f.node_list.divided
                                                     for f in out):
-            self._refresh_ghosts(out)
+            self._refresh_ghosts(list(also) + out)
         return out
 
     @staticmethod
