@@ -152,12 +152,11 @@ class _NodeSets:
         step, and they are mostly the same)."""
         same_geometry = geometry == self.geometry
         self.geometry = geometry
-        if (same_geometry and control.shape == self.control.shape
-                and ghost.shape == self.ghost.shape
+        # equal bytes (of equal dtypes and shapes): the same sets (a 0.0 against a -0.0 in
+        # an extra array only makes the plans anew)
+        if (same_geometry and _same(control, self.control) and _same(ghost, self.ghost)
                 and extra.keys() == self.extra.keys()
-                and (control == self.control).all() and (ghost == self.ghost).all()
-                and all(v.shape == self.extra[k].shape and (v == self.extra[k]).all()
-                        for k, v in extra.items())):
+                and all(_same(v, self.extra[k]) for k, v in extra.items())):
             return False
         self.set_ghosts(control, ghost)
         self.extra = extra
@@ -179,6 +178,10 @@ class _NodeSets:
             self.target = slice(first, first + n)
         else:
             self.target = ghost
+
+
+def _same(a, b):
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 def _key_of(*arrays):
