@@ -124,22 +124,18 @@ def _form(tuple form):
     return kind, a, b, p_min, p_max
 
 
-def update_pressure(tuple form, const double[::1] rho, const double[::1] eps,
-                    double[::1] out):
-    """out = P(rho, eps) of ``form`` unless a value is not finite (out then unchanged).
-
-    Returns -1, or the index of the first non-finite pressure.
-    """
-    cdef Py_ssize_t n = out.shape[0], i, bad = -1
+cdef Py_ssize_t pressure_into(tuple form, const double* rho, const double* eps, double* out,
+                              Py_ssize_t n) except -2:
+    """out = P(rho, eps) of ``form`` over ``n`` entries unless a value is not finite (out
+    then unchanged): -1, or the index of the first non-finite pressure."""
+    cdef Py_ssize_t i, bad = -1
     cdef int kind
     cdef double a, b, p_min, p_max, x
     kind, a, b, p_min, p_max = _form(form)
-    if rho.shape[0] != n or eps.shape[0] != n:
-        raise ValueError("update_pressure: size mismatch")
     if n == 0:
         return -1
     with nogil:
-        if _pressure_finite(kind, n, &rho[0], &eps[0], a, p_min, p_max):
+        if _pressure_finite(kind, n, rho, eps, a, p_min, p_max):
             for i in range(n):
                 out[i] = _p_of(kind, rho[i], eps[i], a, p_min, p_max)
         else:
@@ -151,17 +147,14 @@ def update_pressure(tuple form, const double[::1] rho, const double[::1] eps,
     return bad
 
 
-def update_sound_speed(tuple form, const double[::1] eps, double[::1] out):
-    """out = c(eps) of ``form`` unless a value is not finite (out then unchanged).
-
-    Returns -1, or the index of the first non-finite sound speed.
-    """
-    cdef Py_ssize_t n = out.shape[0], i, bad = -1
+cdef Py_ssize_t sound_speed_into(tuple form, const double* eps, double* out,
+                                 Py_ssize_t n) except -2:
+    """out = c(eps) of ``form`` over ``n`` entries unless a value is not finite (out then
+    unchanged): -1, or the index of the first non-finite sound speed."""
+    cdef Py_ssize_t i, bad = -1
     cdef int kind
     cdef double a, b, p_min, p_max, x
     kind, a, b, p_min, p_max = _form(form)
-    if eps.shape[0] != n:
-        raise ValueError("update_sound_speed: size mismatch")
     if n == 0:
         return -1
     with nogil:
@@ -171,7 +164,7 @@ def update_sound_speed(tuple form, const double[::1] eps, double[::1] out):
             else:
                 for i in range(n):
                     out[i] = b
-        elif _c2_finite(n, &eps[0], b):
+        elif _c2_finite(n, eps, b):
             for i in range(n):
                 out[i] = sqrt(_c2_of(eps[i], b))
         else:
@@ -181,3 +174,34 @@ def update_sound_speed(tuple form, const double[::1] eps, double[::1] out):
                     bad = i
                     break
     return bad
+
+
+def update_pressure(tuple form, const double[::1] rho, const double[::1] eps,
+                    double[::1] out):
+    """out = P(rho, eps) of ``form`` unless a value is not finite (out then unchanged).
+
+    Returns -1, or the index of the first non-finite pressure.
+    """
+    cdef Py_ssize_t n = out.shape[0]
+    if rho.shape[0] != n or eps.shape[0] != n:
+        _form(form)
+        raise ValueError("update_pressure: size mismatch")
+    if n == 0:
+        _form(form)
+        return -1
+    return pressure_into(form, &rho[0], &eps[0], &out[0], n)
+
+
+def update_sound_speed(tuple form, const double[::1] eps, double[::1] out):
+    """out = c(eps) of ``form`` unless a value is not finite (out then unchanged).
+
+    Returns -1, or the index of the first non-finite sound speed.
+    """
+    cdef Py_ssize_t n = out.shape[0]
+    if eps.shape[0] != n:
+        _form(form)
+        raise ValueError("update_sound_speed: size mismatch")
+    if n == 0:
+        _form(form)
+        return -1
+    return sound_speed_into(form, &eps[0], &out[0], n)

@@ -135,6 +135,7 @@ from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_FORMAT, PyBUF_WRITABLE,
 
 from spheral._kernels._policy_ops cimport (apply_op, OP_INCREMENT, OP_INCREMENT_BOUNDED,
                                            OP_MAX_REPLACE, OP_REPLACE, OP_REPLACE_BOUNDED)
+from spheral._kernels cimport _eos as _eos_c
 from spheral._kernels import _eos
 from spheral._kernels import _sph
 from spheral._kernels import _policy_ops as _c
@@ -328,12 +329,57 @@ cdef bint _eos_op(int kind, object f, object nl, dict storage, object field_type
     form = method()
     if form is None:
         return False
+    bad = _eos_buffers(kind, form, f, rho, eps, nl._n_internal)
+    if bad != _NOT_PLAIN:
+        return bad < 0
     if kind == K_EOS_PRESSURE:
         bad = _eos.update_pressure(form, _flat_internal(rho), _flat_internal(eps),
                                    _flat_internal(f))
     else:
         bad = _eos.update_sound_speed(form, _flat_internal(eps), _flat_internal(f))
     return bad < 0
+
+
+cdef bint _scalar_rows(Py_buffer* v, Py_ssize_t rows) noexcept:
+    # a C-contiguous float64 buffer of one value per row, with at least ``rows`` rows
+    return (v.ndim >= 1 and v.shape[0] >= rows and v.len == 8 * v.shape[0]
+            and v.format[0] == c'd' and v.format[1] == 0)
+
+
+cdef Py_ssize_t _eos_buffers(int kind, tuple form, object f, object rho, object eps,
+                             Py_ssize_t n) except -2:
+    # the EOS op on the first n values of the scalar Fields, read in place: as _field_op
+    # (-1 done, the first bad index, or _NOT_PLAIN for storage the buffers cannot take)
+    cdef Py_buffer bf, br, be
+    cdef Py_ssize_t bad = _NOT_PLAIN
+    cdef int got = 0
+    for x in (f, rho, eps):
+        if x._zero_pending:
+            x._zeroed()
+    try:
+        PyObject_GetBuffer(f._data, &bf, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT)
+        got = 1
+        PyObject_GetBuffer(rho._data, &br, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT)
+        got = 2
+        PyObject_GetBuffer(eps._data, &be, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT)
+        got = 3
+        if _scalar_rows(&bf, n) and _scalar_rows(&br, n) and _scalar_rows(&be, n):
+            if kind == K_EOS_PRESSURE:
+                bad = _eos_c.pressure_into(form, <const double*>br.buf,
+                                           <const double*>be.buf, <double*>bf.buf, n)
+            else:
+                bad = _eos_c.sound_speed_into(form, <const double*>be.buf,
+                                              <double*>bf.buf, n)
+    except BufferError:
+        bad = _NOT_PLAIN
+    finally:
+        if got >= 3:
+            PyBuffer_Release(&be)
+        if got >= 2:
+            PyBuffer_Release(&br)
+        if got >= 1:
+            PyBuffer_Release(&bf)
+    return bad
 
 
 cdef bint _compatible_op(str key, object policy, object state, object derivs, double m,
