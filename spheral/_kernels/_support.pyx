@@ -61,8 +61,9 @@ def isotropic_radii(const double[:, ::1] H, double extent, double[::1] R, uint8_
 # The planar boundaries' control nodes (ReflectingBoundary, PeriodicBoundary): the signed
 # distance of every node to a plane, the band of the nodes whose support crosses it, and
 # the nodes inside that band, in two passes instead of a dozen array operations. The
-# distance is sum_k (x_k - p_k) n_k, first axis first, as the compiled ghost refresh
-# mirrors positions (exact for planes aligned with the axes, as numpy's product is).
+# distance is 0 + sum_k (x_k - p_k) n_k, first axis first, as the compiled ghost refresh
+# mirrors positions: numpy's product gives the same bits for planes along an axis (a zero
+# product too: +0.0 + -0.0 is +0.0), which are the planes the boundaries pass here.
 
 import numpy as np
 
@@ -78,8 +79,8 @@ def plane_band(const double[:, ::1] x, const double[::1] R, const double[::1] po
         raise ValueError("plane_band: sizes of x, R, d, point and normal do not agree")
     with nogil:
         for i in range(n):
-            s = (x[i, 0] - point[0]) * normal[0]
-            for k in range(1, dim):
+            s = 0.0
+            for k in range(dim):
                 s = s + (x[i, k] - point[k]) * normal[k]
             d[i] = s
             if fabs(s) < R[i]:
@@ -104,9 +105,9 @@ def plane_controls(const double[::1] d, double rmax):
 
 cdef inline double _distance(const double[:, ::1] x, Py_ssize_t i, const double[::1] p,
                              const double[::1] nrm, Py_ssize_t dim) noexcept nogil:
-    cdef double s = (x[i, 0] - p[0]) * nrm[0]
+    cdef double s = 0.0
     cdef Py_ssize_t k
-    for k in range(1, dim):
+    for k in range(dim):
         s = s + (x[i, k] - p[k]) * nrm[k]
     return s
 

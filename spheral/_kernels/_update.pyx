@@ -171,6 +171,7 @@ cdef Py_ssize_t _field_op(int op, object dst, object src, double m, double lo,
     # and src (the same node list and value shape), read in place through the buffer
     # protocol: -1 when done, the first bad flat index when nothing was written, or
     # _NOT_PLAIN when the storage is not two C-contiguous float64 arrays of equal size
+    # (numpy refuses a buffer with ValueError or BufferError)
     cdef Py_buffer bd, bs
     cdef Py_ssize_t rows = dst._node_list._n_internal, n = 0, bad = _NOT_PLAIN
     cdef object a, b
@@ -182,12 +183,12 @@ cdef Py_ssize_t _field_op(int op, object dst, object src, double m, double lo,
     b = src._data
     try:
         PyObject_GetBuffer(a, &bd, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT)
-    except BufferError:
+    except (BufferError, ValueError):
         return _NOT_PLAIN
     try:
         try:
             PyObject_GetBuffer(b, &bs, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT)
-        except BufferError:
+        except (BufferError, ValueError):
             return _NOT_PLAIN
         try:
             if (bd.len == bs.len and bd.ndim >= 1 and bs.ndim >= 1
@@ -370,7 +371,7 @@ cdef Py_ssize_t _eos_buffers(int kind, tuple form, object f, object rho, object 
             else:
                 bad = _eos_c.sound_speed_into(form, <const double*>be.buf,
                                               <double*>bf.buf, n)
-    except BufferError:
+    except (BufferError, ValueError):
         bad = _NOT_PLAIN
     finally:
         if got >= 3:

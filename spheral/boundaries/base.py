@@ -95,7 +95,7 @@ def support_radius(H, kernel_extent):
 class _Plane:
     """A plane through ``point`` with unit ``normal``; signed distance positive along it."""
 
-    __slots__ = ("point", "normal")
+    __slots__ = ("point", "normal", "_aligned")
 
     def __init__(self, point, normal, owner):
         p = np.asarray(point, dtype=np.float64).reshape(-1)
@@ -117,11 +117,20 @@ class _Plane:
     def dim(self):
         return self.point.size
 
+    @property
+    def aligned(self):
+        """True when the normal is along one axis: the compiled plane passes
+        (``spheral._kernels._support``) then give numpy's values bit for bit, so the planar
+        boundaries take them (for other planes numpy's product may round otherwise)."""
+        a = getattr(self, "_aligned", None)
+        if a is None:
+            a = self._aligned = int(np.count_nonzero(self.normal)) == 1
+        return a
+
     def signed_distance(self, x):
         x = np.asarray(x, dtype=np.float64)
-        if x.ndim != 2:
+        if x.ndim != 2 or not self.aligned:
             return (x - self.point) @ self.normal
-        # summed first axis first, as the compiled ghost refresh mirrors positions
         return _support.plane_distances(np.ascontiguousarray(x), self.point, self.normal)
 
 
@@ -663,10 +672,18 @@ def renew_ghost_nodes(db, boundaries):
     for nl in db.node_lists:
         nl._zero_ghost_rows()
         rows[nl.name] = nl.n_internal
-    for b in boundaries:
-        b._domain = None
+    try:
+        for b in boundaries:
+            b._domain = None
+            for nl in db.node_lists:
+                rows[nl.name] = b._make_ghosts(nl, 1.0, rows[nl.name])
+    except BaseException:
+        # a boundary refused (a support beyond the period, a singular H): no ghosts, as the
+        # zeroed counts of the other way leave none that fit, so that every boundary's sets
+        # are stale and the integrator makes them anew
         for nl in db.node_lists:
-            rows[nl.name] = b._make_ghosts(nl, 1.0, rows[nl.name])
+            nl.set_ghost_count(0)
+        raise
     for nl in db.node_lists:
         nl.set_ghost_count(rows[nl.name] - nl.n_internal)
 

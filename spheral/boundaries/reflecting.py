@@ -70,9 +70,13 @@ class ReflectingBoundary(Boundary):
         # (rows: only the first rows of the node list, see renew_ghost_nodes)
         x = nl.position.all_values[:rows]
         R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
-        d = np.empty(x.shape[0])
         plane = self.plane
-        rmax = self._whole_band(_support.plane_band(x, R, plane.point, plane.normal, d))
+        if plane.aligned and type(self)._band is Boundary._band:
+            d = np.empty(x.shape[0])
+            rmax = self._whole_band(_support.plane_band(x, R, plane.point, plane.normal, d))
+        else:
+            d = plane.signed_distance(x)
+            rmax = self._band(R, np.abs(d) < R)
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {}
         if not np.isfinite(rmax):
@@ -85,8 +89,10 @@ class ReflectingBoundary(Boundary):
         return self._mirror(xc)
 
     def _mirror(self, x):
-        # x - (2 d) n, d summed first axis first (as the compiled ghost refresh mirrors)
         plane = self.plane
+        if not plane.aligned:
+            d = plane.signed_distance(x)
+            return x - 2.0 * d[:, None] * plane.normal
         return _support.plane_mirror(np.ascontiguousarray(x, dtype=np.float64), plane.point,
                                      plane.normal)
 
@@ -98,6 +104,8 @@ class ReflectingBoundary(Boundary):
 
     def _violations(self, x):
         plane = self.plane
+        if not plane.aligned:
+            return (plane.signed_distance(x) < 0.0).nonzero()[0]
         return _support.plane_behind(np.ascontiguousarray(x, dtype=np.float64), plane.point,
                                      plane.normal)
 

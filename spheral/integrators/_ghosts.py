@@ -135,7 +135,9 @@ class GhostsAndConnectivity:
         With boundaries: every node list's ghost count is zeroed, then each boundary in
         order runs ``set_ghost_nodes(db)`` and ``update_ghost_nodes(db)`` (kernel extents
         doubled meanwhile if a package needs overlap connectivity), then each
-        ``set_violation_nodes(db)``. Then, if some package
+        ``set_violation_nodes(db)``; the built-in planar boundaries of an undivided problem
+        make the same ghosts in the rows they had
+        (:func:`spheral.boundaries.base.renew_ghost_nodes`). Then, if some package
         requires connectivity, ``db.update_connectivity_map(ghost=, overlap=,
         intersection=)``, and with :attr:`cull_ghost_nodes` (and none of those three
         options needed) the ghosts that pair with no internal node are dropped. Without

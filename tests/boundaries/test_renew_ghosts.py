@@ -157,3 +157,62 @@ def test_plane_distances_violations_and_mirrors_match_numpy(dim):
     assert np.array_equal(_support.plane_distances(x, p, axis), d_ax, equal_nan=True)
     assert np.array_equal(_support.plane_mirror(x, p, axis), x - 2.0 * d_ax[:, None] * axis,
                           equal_nan=True)
+
+
+def _oblique_problem(rng, dim=2, n=400):
+    nl = sph.FluidNodeList("gas", n=n, dim=dim)
+    nl.position[:] = rng.uniform(-0.2, 1.0, (n, dim))
+    nl.H.values[:] = np.eye(dim) / 0.06
+    return sph.DataBase([nl]), nl
+
+
+def test_oblique_planes_keep_numpy_s_arithmetic():
+    """Planes not along an axis take numpy's product, as before the compiled passes (which
+    would round some distances otherwise); planes along an axis take the compiled passes,
+    which give numpy's bits, the sign of a zero distance included."""
+    rng = np.random.default_rng(5)
+    db, nl = _oblique_problem(rng)
+    x = nl.position.all_values
+    wall = ReflectingBoundary((0.1, 0.0), (1.0, 1.0))
+    assert not wall.plane.aligned
+    p, n = wall.plane.point, wall.plane.normal
+    d = (x - p) @ n
+    assert np.array_equal(wall.plane.signed_distance(x), d)
+    assert np.array_equal(wall._violations(x), (d < 0.0).nonzero()[0])
+    assert np.array_equal(wall._mirror(x), x - 2.0 * d[:, None] * n)
+    from spheral.boundaries import support_radius
+    R = support_radius(nl.H.all_values, nl.kernel_extent)
+    rmax = R[np.abs(d) < R].max()
+    assert np.array_equal(wall._select(nl, 1.0)[0], ((d >= 0.0) & (d <= rmax)).nonzero()[0])
+    # along an axis, one node on the wall (a zero distance, its sign as numpy's)
+    line = np.array([[0.0], [-0.0], [0.25], [1.5]])
+    left = ReflectingBoundary((0.0,), (-1.0,))
+    assert left.plane.aligned
+    d1 = (line - left.plane.point) @ left.plane.normal
+    assert left.plane.signed_distance(line).tobytes() == d1.tobytes()
+    assert left._mirror(line).tobytes() == (line - 2.0 * d1[:, None] * left.plane.normal).tobytes()
+
+
+def test_a_subclass_band_is_still_used():
+    rng = np.random.default_rng(6)
+    db, nl = _oblique_problem(rng)
+
+    class WideWall(ReflectingBoundary):
+        def _band(self, R, touching):
+            return 2.0 * super()._band(R, touching)
+
+    plain, wide = ReflectingBoundary((0.0, 0.0), (1.0, 0.0)), WideWall((0.0, 0.0), (1.0, 0.0))
+    assert wide._select(nl, 1.0)[0].size > plain._select(nl, 1.0)[0].size
+
+
+def test_a_refused_renewal_leaves_no_ghosts():
+    """A periodic box narrower than a node's support: the renewal raises, naming it, and
+    leaves no ghosts, so that no boundary's earlier sets pass for current ones."""
+    db, walls = _problem("periodic")
+    renew_ghost_nodes(db, walls)
+    assert db.node_lists[0].n_ghost > 0
+    for nl in db.node_lists:
+        nl.H.values[:] = np.eye(2) / 0.8          # supports of 1.6 across a period of 1
+    with pytest.raises(sph.BoundaryError, match="period"):
+        renew_ghost_nodes(db, walls)
+    assert all(nl.n_ghost == 0 for nl in db.node_lists)

@@ -328,3 +328,27 @@ def test_kept_plans_do_not_keep_an_earlier_problem_alive():
         q.integrator.step(q.goal_time)
     gc.collect()
     assert gone() is None
+
+
+@pytest.mark.parametrize("weighting", ["predicted", "monotone", "dudt"])
+def test_the_compiled_energy_update_refreshes_the_ghosts_as_the_policy_does(weighting,
+                                                                           monkeypatch):
+    """On a divided problem each ghost refresh is an exchange between the ranks, so a rank
+    on the compiled update and one on the policy's own method must make the same
+    refreshes: the same calls with the same fields."""
+    from spheral import scenes
+
+    seen = []
+    for compiled in (True, False):
+        monkeypatch.setattr(sph.State, "compiled_ops", compiled)
+        p = scenes.load("noh", n=40, energy_weighting=weighting).build()
+        hydro = next(q for q in p.integrator.packages if isinstance(q, sph.SPH))
+        policy = hydro._energy_policy(p.db)
+        calls = []
+        inner = policy._refresh_ghosts
+        policy._refresh_ghosts = lambda fields, inner=inner: (
+            calls.append(tuple(f.name for f in fields)), inner(fields))[1]
+        for _ in range(3):
+            p.integrator.step(p.goal_time)
+        seen.append(calls)
+    assert seen[0] and seen[0] == seen[1]

@@ -412,11 +412,14 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         vel = [state[HFN.velocity + KEY_SEPARATOR + n] for n in names]
         monotone = self.weighting == "monotone"
         predicted = self.weighting == "predicted"
-        if self._refresh_ghosts is not None and any(f.node_list.n_ghost or f.node_list.divided
-                                                    for f in vel):
-            # ghost velocities (and energies, which the monotone split reads) must image the
-            # current internal ones (integrators may apply several updates in a row without
-            # a ghost refresh, e.g. RK4's final sum)
+        # ghost velocities (and energies, which the monotone split reads) must image the
+        # current internal ones (integrators may apply several updates in a row without a
+        # ghost refresh, e.g. RK4's final sum); with the predicted split in the refresh of
+        # the predicted energies, one exchange on a divided problem, as the compiled update
+        if predicted:
+            u_fields = self.predicted_energies(eps_fields, rate, multiplier, also=vel)
+        elif self._refresh_ghosts is not None and any(f.node_list.n_ghost
+                                                      or f.node_list.divided for f in vel):
             self._refresh_ghosts(vel + eps_fields if monotone else vel)
         m = _flat([state[HFN.mass + KEY_SEPARATOR + n] for n in names], "mass")
         v = _flat(vel, "velocity")
@@ -433,8 +436,7 @@ class SpecificThermalEnergyPolicy(UpdatePolicyBase):
         # the energies the split reads (with one list the field's own storage, which the
         # pass increments only after its pair sums)
         if predicted:
-            u = np.ascontiguousarray(_flat(self.predicted_energies(eps_fields, rate, multiplier),
-                                           "energy"))
+            u = np.ascontiguousarray(_flat(u_fields, "energy"))
         else:
             u = np.ascontiguousarray(_flat(eps_fields, "energy")) if monotone else None
         args = (pairs.i, pairs.j, dim, np.ascontiguousarray(m), np.ascontiguousarray(v),
