@@ -1120,6 +1120,14 @@ cdef class HydroPass:
             raise ValueError("HydroPass.bind: an array of a feature that is on is missing")
         self.bound = True
 
+    def set_pairs(self, pi, pj):
+        """Rebind the pair list alone (a new connectivity over the same bound arrays; the
+        pass checks every size when it runs)."""
+        if not self.bound:
+            raise ValueError("HydroPass.set_pairs: bind the arrays first")
+        self.pi = pi
+        self.pj = pj
+
     def set_blocks(self, blocks, ghost_rows, int nthreads=1):
         """Run block by block (``blocks`` from ``spheral._kernels._pair_blocks.pair_blocks``
         over the bound pairs, ``ghost_rows`` uint8 per node: 1 for a row that takes no

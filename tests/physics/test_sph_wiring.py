@@ -143,6 +143,36 @@ def test_the_prepared_pair_pass_is_bound_once_per_storage():
     assert hydro._scratch["hydro pass arrays"] is not first
 
 
+def test_a_new_pair_list_over_the_same_storage_rebinds_only_the_pairs(monkeypatch):
+    """Steps whose ghost counts stay keep the fields' arrays: the prepared pair pass takes
+    the new pairs alone (HydroPass.set_pairs), with the bits of a full bind each step."""
+    from spheral import scenes
+    from spheral.physics.hydro import _passes
+
+    def run(full_binds):
+        if full_binds:
+            monkeypatch.setattr(_passes, "rebinds_pairs", lambda *a: False)
+        p = scenes.load("noh", n=60).build()
+        hydro = next(q for q in p.integrator.packages if isinstance(q, sph.SPH))
+        binds = []
+        for _ in range(20):
+            before = hydro._scratch.get("hydro pass arrays")
+            p.integrator.step(p.goal_time)
+            after = hydro._scratch["hydro pass arrays"]
+            if before is not None and after is not before:
+                same_storage = all(a is b for a, b in zip(after[1][2:], before[1][2:]))
+                binds.append("pairs" if same_storage and after[1][0] is not before[1][0]
+                             else "all")
+        nl = p.db.node_lists[0]
+        return binds, b"".join(np.ascontiguousarray(f.values).tobytes()
+                               for _, f in sorted(nl.fields.items()))
+
+    binds, bits = run(False)
+    assert binds.count("pairs") >= 15          # most steps keep their ghost counts
+    _, full_bits = run(True)
+    assert bits == full_bits
+
+
 @pytest.mark.parametrize("gradh", [True, False])
 def test_two_node_lists_give_the_rates_of_one(gradh):
     """The same gas as two fluid node lists (the multi-list gather and scatter of the

@@ -16,7 +16,7 @@ from ...field import Field
 from ...field_names import HydroFieldNames as HFN
 from ...field_names import KEY_SEPARATOR
 
-__all__ = ["state_inputs", "package_outputs", "is_bound", "finish_pass", "hydro_pass",
+__all__ = ["state_inputs", "package_outputs", "is_bound", "rebinds_pairs", "finish_pass", "hydro_pass",
            "density_record"]
 
 
@@ -67,6 +67,20 @@ def is_bound(scratch, slot, prepared, arrays):
     caller binds it again and records ``(prepared, arrays)`` in the slot."""
     bound = scratch.get(slot)
     return bound is not None and bound[0] is prepared and same_objects(bound[1], arrays)
+
+
+def rebinds_pairs(scratch, slot, prepared, arrays):
+    """True when ``prepared`` was last bound to ``arrays`` but for their first two entries
+    (the pair list, new with every connectivity map), and records ``arrays`` in the slot:
+    the caller then binds the pairs alone (the fields keep their arrays while the ghost
+    counts stay). False otherwise, recording nothing."""
+    bound = scratch.get(slot)
+    if (bound is not None and bound[0] is prepared and len(bound[1]) == len(arrays)
+            and not same_objects(bound[1][:2], arrays[:2])
+            and same_objects(bound[1][2:], arrays[2:])):
+        scratch[slot] = (prepared, arrays)
+        return True
+    return False
 
 
 def finish_pass(scratch, D, w0, correct_gradient, xsph, add_self_density, cfl):

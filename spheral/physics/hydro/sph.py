@@ -628,9 +628,10 @@ class SPH(Physics):
                                 self.compatible_energy, n_per_h)
         # the storage behind the views (reshape makes a new view object every time)
         arrays = (pi, pj, lay.list_id, x, v, H_data, m, rho, P, cs, omega, DvDt, DepsDt,
-                  DvDx_data, wsum, nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc,
-                  gradQ_data)
-        if not _passes.is_bound(self._scratch, "hydro pass arrays", hp, arrays):
+                  DvDx_data, wsum, nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc, gradQ_data)
+        if _passes.rebinds_pairs(self._scratch, "hydro pass arrays", hp, arrays):
+            hp.set_pairs(pi, pj)
+        elif not _passes.is_bound(self._scratch, "hydro pass arrays", hp, arrays):
             hp.bind(pi, pj, lay.list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx,
                     wsum, nneigh, max_q, DvDxQ=gradQ if Q.limiter else None, Mc=Mc,
                     rho_sum=rho_sum, xsph_dv=xsph_dv, xsph_w=xsph_w)
@@ -655,11 +656,10 @@ class SPH(Physics):
             if not lay.single:
                 lay.scatter(cond, dfields(HFN.delta_specific_thermal_energy_conduction))
 
-        votes = np.array([np.inf] * 4)
-        where = np.array([-1] * 4, dtype=np.int64)
+        votes, where = np.array([np.inf] * 4), np.array([-1] * 4, dtype=np.int64)
         fp = _passes.finish_pass(self._scratch, D, self.w0, self.correct_velocity_gradient,
                                  self.xsph, self.density_update == "sum", self.cfl)
-        arrays = arrays + (DrhoDt, DxDt)
+        arrays = arrays[2:] + (DrhoDt, DxDt)     # the node arrays, not the pairs
         if not _passes.is_bound(self._scratch, "finish pass arrays", fp, arrays):
             fp.bind(v, H, m, rho, cs, nneigh, DvDx, DrhoDt, DxDt, DvDt, max_q, Mc=Mc,
                     xsph_dv=xsph_dv, xsph_w=xsph_w, rho_sum=rho_sum)
