@@ -78,7 +78,7 @@ cdef class Registry:
 # shape or node list, a first snapshot that must clone), is handed back to StateBase, which
 # treats it as it always did.
 
-from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE,
+from cpython.buffer cimport (PyBUF_C_CONTIGUOUS, PyBUF_FORMAT, PyBUF_WRITABLE,
                              PyBuffer_Release, PyObject_GetBuffer)
 from libc.string cimport memcpy, memset
 
@@ -261,6 +261,43 @@ cdef object _internal(object v, object field_type):
     return v
 
 
+cdef bint _copy_rows(object head, object full, Py_ssize_t rows, bint to_full) except -1:
+    # full[:rows] = head (to_full) or head[...] = full[:rows], for a C-contiguous float64
+    # ``head`` of exactly ``rows`` rows of ``full``'s C-contiguous float64 rows; False
+    # (nothing copied) for any other layout
+    cdef Py_buffer bh, bf
+    cdef bint ok = False
+    cdef int k
+    try:
+        PyObject_GetBuffer(head, &bh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT
+                           | (0 if to_full else PyBUF_WRITABLE))
+    except (BufferError, ValueError):
+        return False
+    try:
+        try:
+            PyObject_GetBuffer(full, &bf, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT
+                               | (PyBUF_WRITABLE if to_full else 0))
+        except (BufferError, ValueError):
+            return False
+        try:
+            if (bh.ndim >= 1 and bf.ndim == bh.ndim and bh.shape[0] == rows
+                    and bf.shape[0] >= rows and bh.format[0] == c'd' and bh.format[1] == 0
+                    and bf.format[0] == c'd' and bf.format[1] == 0):
+                ok = True
+                for k in range(1, bh.ndim):
+                    ok = ok and bh.shape[k] == bf.shape[k]
+                if ok and bh.len and bh.buf != bf.buf:
+                    if to_full:
+                        memcpy(bf.buf, bh.buf, bh.len)
+                    else:
+                        memcpy(bh.buf, bf.buf, bh.len)
+        finally:
+            PyBuffer_Release(&bf)
+    finally:
+        PyBuffer_Release(&bh)
+    return ok
+
+
 def save_internal(Registry self, dict previous, object field_type):
     """``{key: copy}`` of the internal values of every Field, of every float array and of
     every number entry; arrays of ``previous`` of the same shape and dtype are refilled in
@@ -268,6 +305,15 @@ def save_internal(Registry self, dict previous, object field_type):
     cdef dict out = {}
     cdef object key, v, src, old
     for key, v in self._storage.items():
+        if type(v) is field_type:
+            # a Field's internal rows into the array kept for it, without a view of them
+            old = previous.get(key)
+            if type(old) is _np.ndarray:
+                if v._zero_pending:
+                    v._zeroed()
+                if _copy_rows(old, v._data, v._node_list._n_internal, False):
+                    out[key] = old
+                    continue
         if isinstance(v, field_type) or type(v) is _np.ndarray:
             src = _internal(v, field_type)
             old = previous.get(key)
@@ -293,6 +339,11 @@ def load_internal(Registry self, dict saved, object field_type):
     cdef list pairs = []
     cdef object key, v, dst, old
     for key, v in self._storage.items():
+        if type(v) is field_type:
+            old = saved.get(key)
+            if type(old) is _np.ndarray and old.shape == (v._node_list._n_internal,) + v._shape:
+                pairs.append((v, old))       # its rows written in place below
+                continue
         if isinstance(v, field_type) or isinstance(v, _np.ndarray):
             dst = _internal(v, field_type)
             old = saved.get(key)
@@ -303,6 +354,12 @@ def load_internal(Registry self, dict saved, object field_type):
         elif isinstance(v, _numbers.Number) and key in saved:
             numbers_left.append(key)
     for dst, old in pairs:
+        if type(dst) is field_type:
+            if dst._zero_pending:
+                dst._zeroed()
+            if _copy_rows(old, dst._data, dst._node_list._n_internal, True):
+                continue
+            dst = _internal(dst, field_type)
         if not (dst.flags.c_contiguous and type(old) is _np.ndarray and old.flags.c_contiguous
                 and old.dtype == dst.dtype and _copy_buffer(dst, old)):
             dst[...] = old

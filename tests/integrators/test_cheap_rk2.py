@@ -189,3 +189,39 @@ def test_stored_scalars_and_zero_d_arrays_are_recalled():
     derivs["scale"][...] = 0.0
     assert load_internal(derivs, restored, Field) == []
     assert float(derivs["scale"]) == 2.5
+
+
+def test_stored_fields_are_their_internal_rows_refilled_in_place():
+    """save_internal keeps each Field's internal rows (ghost rows left out) in the arrays of
+    the previous save, refilled in place; load_internal writes them back into the internal
+    rows only, and writes nothing when a Field's rows no longer fit what was saved."""
+    from spheral._kernels._registry import load_internal, save_internal
+    from spheral.field import Field
+
+    nl = sph.FluidNodeList("gas", n=5, dim=2)
+    nl.set_ghost_count(2)
+    rate, grad = Field("rate", nl), Field("grad", nl, (2, 2))
+    rate.all_values[:] = np.arange(7.0)
+    grad.all_values[:] = np.arange(28.0).reshape(7, 2, 2)
+    derivs = sph.StateDerivatives()
+    derivs.enroll(rate)
+    derivs.enroll(grad)
+    first = save_internal(derivs, {}, Field)
+    key_r, key_g = derivs.key(rate), derivs.key(grad)
+    assert np.array_equal(first[key_r], np.arange(5.0))
+    assert first[key_g].shape == (5, 2, 2)
+    rate.all_values[:] = -1.0
+    grad.all_values[:] = -2.0
+    second = save_internal(derivs, first, Field)
+    assert second[key_r] is first[key_r] and second[key_g] is first[key_g]   # refilled
+    assert np.all(second[key_r] == -1.0) and np.all(second[key_g] == -2.0)
+    kept = {k: v.copy() for k, v in second.items()}
+    rate.all_values[:] = 9.0
+    grad.all_values[:] = 9.0
+    assert load_internal(derivs, kept, Field) == []
+    assert np.all(rate.values == -1.0) and np.all(rate.all_values[5:] == 9.0)
+    assert np.all(grad.values == -2.0) and np.all(grad.all_values[5:] == 9.0)
+    nl.resize(6)                                       # the saved rows no longer fit
+    rate.all_values[:] = 3.0
+    assert load_internal(derivs, kept, Field) is None
+    assert np.all(rate.all_values == 3.0)
