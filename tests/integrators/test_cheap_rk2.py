@@ -212,6 +212,8 @@ def test_stored_fields_are_their_internal_rows_refilled_in_place():
     assert first[key_g].shape == (5, 2, 2)
     rate.all_values[:] = -1.0
     grad.all_values[:] = -2.0
+    rate.all_values[5:] = 4.0                          # ghost rows: not saved
+    grad.all_values[5:] = 4.0
     second = save_internal(derivs, first, Field)
     assert second[key_r] is first[key_r] and second[key_g] is first[key_g]   # refilled
     assert np.all(second[key_r] == -1.0) and np.all(second[key_g] == -2.0)
@@ -221,7 +223,13 @@ def test_stored_fields_are_their_internal_rows_refilled_in_place():
     assert load_internal(derivs, kept, Field) == []
     assert np.all(rate.values == -1.0) and np.all(rate.all_values[5:] == 9.0)
     assert np.all(grad.values == -2.0) and np.all(grad.all_values[5:] == 9.0)
-    nl.resize(6)                                       # the saved rows no longer fit
+    # one entry that does not fit what is saved: nothing is written, the others neither
     rate.all_values[:] = 3.0
+    grad.all_values[:] = 3.0
+    wrong = dict(kept, **{key_g: np.zeros((5, 4))})
+    assert load_internal(derivs, wrong, Field) is None
+    assert np.all(rate.all_values == 3.0) and np.all(grad.all_values == 3.0)
+    nl.resize(6)                                       # the saved rows no longer fit
+    before = rate.all_values.copy()
     assert load_internal(derivs, kept, Field) is None
-    assert np.all(rate.all_values == 3.0)
+    assert np.array_equal(rate.all_values, before)

@@ -70,14 +70,15 @@ def is_bound(scratch, slot, prepared, arrays):
 
 
 def rebinds_pairs(scratch, slot, prepared, arrays):
-    """True when ``prepared`` was last bound to ``arrays`` but for their first two entries
-    (the pair list, new with every connectivity map), and records ``arrays`` in the slot:
-    the caller then binds the pairs alone (the fields keep their arrays while the ghost
-    counts stay). False otherwise, recording nothing."""
+    """When ``prepared`` was last bound to ``arrays`` but for their first two entries (the
+    pair list, new with every connectivity map), bind the pairs alone
+    (``prepared.set_pairs``), record ``arrays`` in the slot and return True: the fields
+    keep their arrays while the ghost counts stay. False otherwise, changing nothing."""
     bound = scratch.get(slot)
     if (bound is not None and bound[0] is prepared and len(bound[1]) == len(arrays)
             and not same_objects(bound[1][:2], arrays[:2])
             and same_objects(bound[1][2:], arrays[2:])):
+        prepared.set_pairs(arrays[0], arrays[1])
         scratch[slot] = (prepared, arrays)
         return True
     return False

@@ -629,9 +629,9 @@ class SPH(Physics):
         # the storage behind the views (reshape makes a new view object every time)
         arrays = (pi, pj, lay.list_id, x, v, H_data, m, rho, P, cs, omega, DvDt, DepsDt,
                   DvDx_data, wsum, nneigh, max_q, rho_sum, xsph_w, xsph_dv, Mc, gradQ_data)
-        if _passes.rebinds_pairs(self._scratch, "hydro pass arrays", hp, arrays):
-            hp.set_pairs(pi, pj)
-        elif not _passes.is_bound(self._scratch, "hydro pass arrays", hp, arrays):
+        if not (_passes.rebinds_pairs(self._scratch, "hydro pass arrays", hp, arrays)
+                or _passes.is_bound(self._scratch, "hydro pass arrays", hp, arrays)):
+            self._scratch.pop("hydro pass arrays", None)     # a failed bind holds nothing
             hp.bind(pi, pj, lay.list_id, x, v, H, m, rho, P, cs, omega, DvDt, DepsDt, DvDx,
                     wsum, nneigh, max_q, DvDxQ=gradQ if Q.limiter else None, Mc=Mc,
                     rho_sum=rho_sum, xsph_dv=xsph_dv, xsph_w=xsph_w)
