@@ -165,6 +165,16 @@ cdef object _flat_internal(object field):
 cdef Py_ssize_t _NOT_PLAIN = -3
 
 
+cdef bint _plain_rows(Py_buffer* v, Py_ssize_t rows) noexcept:
+    # a float64 buffer (taken C-contiguous) with at least ``rows`` rows
+    return v.ndim >= 1 and v.shape[0] >= rows and v.format[0] == c'd' and v.format[1] == 0
+
+
+cdef bint _scalar_rows(Py_buffer* v, Py_ssize_t rows) noexcept:
+    # ... of one value per row
+    return _plain_rows(v, rows) and v.len == 8 * v.shape[0]
+
+
 cdef Py_ssize_t _field_op(int op, object dst, object src, double m, double lo,
                           double hi) except -2:
     # the op of _policy_ops.apply_op over the internal values of the Fields dst (written)
@@ -191,10 +201,8 @@ cdef Py_ssize_t _field_op(int op, object dst, object src, double m, double lo,
         except (BufferError, ValueError):
             return _NOT_PLAIN
         try:
-            if (bd.len == bs.len and bd.ndim >= 1 and bs.ndim >= 1
-                    and bd.shape[0] == bs.shape[0] and bd.shape[0] >= rows
-                    and bd.format[0] == c'd' and bd.format[1] == 0
-                    and bs.format[0] == c'd' and bs.format[1] == 0):
+            if (_plain_rows(&bd, rows) and _plain_rows(&bs, rows) and bd.len == bs.len
+                    and bd.shape[0] == bs.shape[0]):
                 if bd.shape[0] > 0:
                     n = (bd.len // 8 // bd.shape[0]) * rows
                 with nogil:
@@ -339,12 +347,6 @@ cdef bint _eos_op(int kind, object f, object nl, dict storage, object field_type
     else:
         bad = _eos.update_sound_speed(form, _flat_internal(eps), _flat_internal(f))
     return bad < 0
-
-
-cdef bint _scalar_rows(Py_buffer* v, Py_ssize_t rows) noexcept:
-    # a C-contiguous float64 buffer of one value per row, with at least ``rows`` rows
-    return (v.ndim >= 1 and v.shape[0] >= rows and v.len == 8 * v.shape[0]
-            and v.format[0] == c'd' and v.format[1] == 0)
 
 
 cdef Py_ssize_t _eos_buffers(int kind, tuple form, object f, object rho, object eps,

@@ -133,6 +133,31 @@ class _Plane:
             return (x - self.point) @ self.normal
         return _support.plane_distances(np.ascontiguousarray(x), self.point, self.normal)
 
+    def band(self, x, R):
+        """``(d, width)``: the signed distances of the rows of ``x`` and the largest of the
+        support radii ``R`` of the rows whose support crosses the plane (``|d| < R``; 0.0
+        when none does)."""
+        if self.aligned:
+            d = np.empty(x.shape[0])
+            return d, _support.plane_band(x, R, self.point, self.normal, d)
+        d = self.signed_distance(x)
+        touching = np.abs(d) < R
+        return d, (float(R[touching].max()) if touching.any() else 0.0)
+
+    def behind(self, x):
+        """The rows of ``x`` on the far side of the plane (signed distance < 0)."""
+        if not self.aligned:
+            return (self.signed_distance(x) < 0.0).nonzero()[0]
+        return _support.plane_behind(np.ascontiguousarray(x, dtype=np.float64), self.point,
+                                     self.normal)
+
+    def mirror(self, x):
+        """The mirror images of the rows of ``x``, ``x - 2 d n``."""
+        if not self.aligned:
+            return x - 2.0 * self.signed_distance(x)[:, None] * self.normal
+        return _support.plane_mirror(np.ascontiguousarray(x, dtype=np.float64), self.point,
+                                     self.normal)
+
 
 class _NodeSets:
     """Node index sets of one boundary on one node list, with what applying them needs.
@@ -636,6 +661,19 @@ class Boundary:
         every rank for every node list), so that the ghosts are those of the whole
         problem."""
         return self._whole_band(float(R[touching].max()) if touching.any() else 0.0)
+
+    def _planes_band(self, planes, x, R):
+        """The signed distances of the rows of ``x`` to each of ``planes`` and the band width
+        (:meth:`_band`) over the rows whose support radius ``R`` crosses any of them: from
+        the planes' own passes, unless a subclass has a ``_band`` of its own."""
+        if type(self)._band is Boundary._band:
+            found = [p.band(x, R) for p in planes]
+            return [d for d, _ in found], self._whole_band(max(w for _, w in found))
+        ds = [p.signed_distance(x) for p in planes]
+        touching = np.zeros(x.shape[0], dtype=bool)
+        for d in ds:
+            touching |= np.abs(d) < R
+        return ds, self._band(R, touching)
 
     def _whole_band(self, local):
         """The band width ``local`` of this rank's nodes, as :meth:`_band` returns it: the

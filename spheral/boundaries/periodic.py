@@ -77,14 +77,7 @@ class PeriodicBoundary(Boundary):
         # (rows: only the first rows of the node list, see renew_ghost_nodes)
         x = nl.position.all_values[:rows]
         R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
-        p1, p2 = self.plane1, self.plane2
-        if p1.aligned and p2.aligned and type(self)._band is Boundary._band:
-            d1, d2 = np.empty(x.shape[0]), np.empty(x.shape[0])
-            rmax = self._whole_band(max(_support.plane_band(x, R, p1.point, p1.normal, d1),
-                                        _support.plane_band(x, R, p2.point, p2.normal, d2)))
-        else:
-            d1, d2 = p1.signed_distance(x), p2.signed_distance(x)
-            rmax = self._band(R, (np.abs(d1) < R) | (np.abs(d2) < R))
+        (d1, d2), rmax = self._planes_band((self.plane1, self.plane2), x, R)
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {"sign": np.empty(0)}
         if not rmax < self.period:

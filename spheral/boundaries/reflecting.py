@@ -70,13 +70,7 @@ class ReflectingBoundary(Boundary):
         # (rows: only the first rows of the node list, see renew_ghost_nodes)
         x = nl.position.all_values[:rows]
         R = support_radius(nl.H.all_values[:rows], nl.kernel_extent * extent_factor)
-        plane = self.plane
-        if plane.aligned and type(self)._band is Boundary._band:
-            d = np.empty(x.shape[0])
-            rmax = self._whole_band(_support.plane_band(x, R, plane.point, plane.normal, d))
-        else:
-            d = plane.signed_distance(x)
-            rmax = self._band(R, np.abs(d) < R)
+        (d,), rmax = self._planes_band((self.plane,), x, R)
         if rmax == 0.0:
             return np.empty(0, dtype=np.int64), {}
         if not np.isfinite(rmax):
@@ -89,12 +83,7 @@ class ReflectingBoundary(Boundary):
         return self._mirror(xc)
 
     def _mirror(self, x):
-        plane = self.plane
-        if not plane.aligned:
-            d = plane.signed_distance(x)
-            return x - 2.0 * d[:, None] * plane.normal
-        return _support.plane_mirror(np.ascontiguousarray(x, dtype=np.float64), plane.point,
-                                     plane.normal)
+        return self.plane.mirror(x)
 
     def _ghost_form(self):
         return ("mirror", (self.plane.point, self.plane.normal), self.operator)
@@ -103,11 +92,7 @@ class ReflectingBoundary(Boundary):
         return _key_of(self.plane.point, self.plane.normal, self.operator)
 
     def _violations(self, x):
-        plane = self.plane
-        if not plane.aligned:
-            return (plane.signed_distance(x) < 0.0).nonzero()[0]
-        return _support.plane_behind(np.ascontiguousarray(x, dtype=np.float64), plane.point,
-                                     plane.normal)
+        return self.plane.behind(x)
 
     def _enforce_positions(self, x):
         return self._mirror(x)

@@ -166,10 +166,11 @@ class GhostsAndConnectivity:
                         nl.kernel_extent = 2.0 * nl.kernel_extent
                 if renew:
                     renew_ghost_nodes(db, boundaries)
-                for b in boundaries if not renew else ():
-                    b.set_ghost_nodes(db)
-                    if not _positions_its_ghosts(b):
-                        b.update_ghost_nodes(db)
+                else:
+                    for b in boundaries:
+                        b.set_ghost_nodes(db)
+                        if not _positions_its_ghosts(b):
+                            b.update_ghost_nodes(db)
                 for b in boundaries:
                     b.set_violation_nodes(db)
             finally:
