@@ -4,7 +4,8 @@ import numpy as np
 
 from .._kernels import _support
 from ..errors import BoundaryError
-from .base import Boundary, _key_of, _Plane, support_radius
+from ._plane import _Plane
+from .base import Boundary, _key_of, support_radius
 
 __all__ = ["PeriodicBoundary"]
 

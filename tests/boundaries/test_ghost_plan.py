@@ -253,7 +253,7 @@ def test_fields_created_later_and_pending_zeros_are_refreshed():
 
 def test_a_moved_wall_is_mapped_where_it_now_is():
     """The plan's cached operations follow the boundary's geometry (plane and operator)."""
-    from spheral.boundaries.base import _Plane
+    from spheral.boundaries._plane import _Plane
 
     rng = np.random.default_rng(8)
     copies = []
@@ -298,7 +298,7 @@ def test_a_wall_moved_with_the_same_controls_gets_a_new_plan():
     """The plan bakes in each boundary's plane and operator: a wall moved by less than a
     node spacing keeps its controls, and the ghosts must still be mirrored through the
     plane where it now is."""
-    from spheral.boundaries.base import _Plane
+    from spheral.boundaries._plane import _Plane
 
     nl = sph.FluidNodeList("gas", n=20, dim=1, kernel_extent=2.0)
     nl.position[:, 0] = (np.arange(20) + 0.5) / 20
